@@ -26,3 +26,29 @@ def test_suites_and_policies_listed():
     assert p.returncode == 0 and "libero_spatial" in p.stdout and "libero_long" in p.stdout
     q = subprocess.run([*deva_cmd(), "policies"], capture_output=True, text=True, timeout=60, env=cli_env())
     assert q.returncode == 0 and all(n in q.stdout for n in ("zero", "random", "deva", "remote"))
+
+
+def _help_argvs():
+    from deva_bench.commands.parser import load_commands
+
+    return [["--help"]] + [[verb, "--help"] for verb in load_commands()]
+
+
+@pytest.mark.parametrize("argv", _help_argvs(), ids=lambda a: " ".join(a))
+def test_every_help_exits_0(argv, capsys):
+    """Defect 1: a '%' in a verb's help text (status: "95% interval") crashed `deva-bench --help`."""
+    from deva_bench.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 0
+    assert "usage: deva-bench" in capsys.readouterr().out
+
+
+def test_argparse_only_under_commands():
+    """Every argparse definition of the CLI lives in deva_bench/commands/."""
+    from conftest import REPO
+
+    offenders = [str(p.relative_to(REPO)) for p in (REPO / "deva_bench").rglob("*.py")
+                 if "commands" not in p.parts and ("argparse" in p.read_text() or "add_argument(" in p.read_text())]
+    assert offenders == []

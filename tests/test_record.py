@@ -197,7 +197,7 @@ def test_record_flags_build_a_factory():
     import argparse
 
     from deva_bench.commands.run import add_run_arguments
-    from deva_bench.record.cli import recorder_factory_from_args
+    from deva_bench.commands.options import recorder_factory_from_args
 
     p = argparse.ArgumentParser()
     add_run_arguments(p)

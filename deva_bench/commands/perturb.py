@@ -81,17 +81,6 @@ def main(args) -> int:
 
 def _execution_kwargs(args) -> dict:
     """The recorder and execution settings ``run`` takes from the same flags."""
-    kw = {}
-    try:
-        from deva_bench.record.cli import recorder_factory_from_args
+    from deva_bench.commands.options import exec_config_from_args, recorder_factory_from_args
 
-        kw["recorder_factory"] = recorder_factory_from_args(args)
-    except ImportError:
-        pass
-    try:
-        from deva_bench.runner.executors.cli import exec_config_from_args
-
-        kw["execution"] = exec_config_from_args(args)
-    except ImportError:
-        pass
-    return kw
+    return {"recorder_factory": recorder_factory_from_args(args), "execution": exec_config_from_args(args)}

@@ -1,6 +1,8 @@
 """``deva-bench run SUITE --policy NAME``: evaluate a policy on a suite's protocol."""
 from __future__ import annotations
 
+from deva_bench.commands.options import (add_execution_arguments, add_record_arguments, exec_config_from_args,
+                                        recorder_factory_from_args)
 from deva_bench.errors import UsageError
 
 HELP = "run a policy on a suite (resumable; one JSON line per finished episode)"
@@ -24,12 +26,8 @@ def add_run_arguments(p, suite_required: bool = False) -> None:
     p.add_argument("--no-report", action="store_true", help="do not print/write the report at the end")
     p.add_argument("--sim-python", default=None, metavar="PATH",
                    help="run the suite's envs under this Python interpreter (its own simulator stack)")
-    from deva_bench.runner.executors.cli import add_execution_arguments  # --backend, --workers, ...
-
-    add_execution_arguments(p)
-    from deva_bench.record.cli import add_record_arguments  # --record rerun|video, --max-videos K
-
-    add_record_arguments(p)
+    add_execution_arguments(p)  # --backend, --workers, ...
+    add_record_arguments(p)  # --record rerun|video, --max-videos K
 
 
 def add_arguments(p) -> None:
@@ -86,8 +84,6 @@ def finish(run_dir, args) -> int:
 
 
 def main(args) -> int:
-    from deva_bench.record.cli import recorder_factory_from_args
-    from deva_bench.runner.executors.cli import exec_config_from_args
     from deva_bench.runner.run import run_evaluation
 
     rec = recorder_factory_from_args(args)

@@ -1,0 +1,69 @@
+"""Flag groups shared by ``run``, ``perturb`` and ``record``, and the settings built from them.
+
+Execution flags (--backend, --workers, --address, --episode-timeout, --retry-crashed, --fast-render)
+give an :class:`~deva_bench.runner.executors.base.ExecConfig`; recording flags (--record,
+--max-videos, --record-raw, --record-cameras) give a recorder factory for ``run_evaluation``.
+"""
+from __future__ import annotations
+
+
+def add_execution_arguments(p) -> None:
+    """The execution flag group (see docs/execution.md)."""
+    from deva_bench.runner.executors.base import BACKENDS
+
+    g = p.add_argument_group("execution (see docs/execution.md)")
+    g.add_argument("--backend", default=None, choices=BACKENDS,
+                   help="inprocess (default), pool (worker processes) or ray; --workers N>1 alone means pool")
+    g.add_argument("--workers", type=int, default=None,
+                   help="parallel envs (pool/ray default: the number of cores; inprocess: 1)")
+    g.add_argument("--address", default=None, help="ray: cluster address (default: start a local cluster)")
+    g.add_argument("--episode-timeout", type=float, default=None, metavar="S",
+                   help="pool/ray: wall seconds per episode; a worker past it is replaced, the episode is an error")
+    g.add_argument("--retry-crashed", action="store_true",
+                   help="pool/ray: rerun once an episode whose worker crashed or timed out")
+    g.add_argument("--fast-render", action="store_true",
+                   help="no shadows/reflections/multisampling: faster, changes images (recorded in the manifest)")
+
+
+def exec_config_from_args(args):
+    """``ExecConfig`` from the parsed flags (validated later, before anything is written)."""
+    from deva_bench.runner.executors.base import ExecConfig
+    from deva_bench.runner.executors.pool import default_workers
+
+    backend = getattr(args, "backend", None)
+    workers = getattr(args, "workers", None)
+    if backend is None:
+        backend = "pool" if workers is not None and workers > 1 else "inprocess"
+    if workers is None:
+        workers = 1 if backend == "inprocess" else default_workers()
+    return ExecConfig(backend=backend, workers=workers, address=getattr(args, "address", None),
+                      episode_timeout=getattr(args, "episode_timeout", None),
+                      retry_crashed=bool(getattr(args, "retry_crashed", False)))
+
+
+def add_record_arguments(p) -> None:
+    """``--record rerun|video``, ``--max-videos K``, ``--record-raw``, ``--record-cameras``."""
+    from deva_bench.record import RecordOptions
+
+    p.add_argument("--record", default=None, metavar="rerun|video",
+                   help="record episodes: 'rerun' (.rrd per episode, see `deva-bench view`), 'video' (mp4), "
+                        "or both: rerun,video")
+    p.add_argument("--max-videos", type=int, default=RecordOptions.max_videos, metavar="K",
+                   help=f"with --record video: at most K videos per task (default {RecordOptions.max_videos})")
+    p.add_argument("--record-raw", action="store_true", help="with --record rerun: raw images instead of JPEG")
+    p.add_argument("--record-cameras", default=None, metavar="A,B", help="cameras to record (default: all)")
+
+
+def recorder_factory_from_args(args):
+    """None unless ``--record`` was given; else ``run_dir -> recorder`` for ``run_evaluation``."""
+    from deva_bench.record import make_recorder_factory, parse_kinds
+
+    kind = getattr(args, "record", None)
+    if not kind:
+        return None
+    parse_kinds(kind)  # bad names fail before anything runs
+    cams = tuple(c.strip() for c in (args.record_cameras or "").split(",") if c.strip())
+    opts = {"max_videos": args.max_videos, "cameras": cams}
+    if args.record_raw:
+        opts["jpeg_quality"] = None
+    return make_recorder_factory(kind, opts)
