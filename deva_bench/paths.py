@@ -1,4 +1,9 @@
-"""Where deva-bench finds its data folders (suites/, policies/, results/)."""
+"""Where deva-bench finds its data folders (suites/, policies/, results/).
+
+The data folders live top-level in the repository; a built wheel ships copies under
+``deva_bench/_data/`` (see setup.py). The wheel's copy is used when it exists (an installed
+package), else the repository's (a source checkout or an editable install).
+"""
 from __future__ import annotations
 
 import os
@@ -6,16 +11,28 @@ from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 REPO_DIR = PACKAGE_DIR.parent
+PACKAGED_DATA_DIR = PACKAGE_DIR / "_data"  # only in an installed wheel
+
+
+def shipped_dir(repo_path: str, packaged_name: str) -> Path:
+    """A data folder shipped with deva-bench: the wheel's copy if installed, else the repository's."""
+    packaged = PACKAGED_DATA_DIR / packaged_name
+    return packaged if packaged.is_dir() else REPO_DIR / repo_path
 
 
 def suites_dir() -> Path:
-    """Suite protocol files: ``$DEVA_SUITES_DIR`` or the repository's ``suites/``."""
-    return Path(os.environ.get("DEVA_SUITES_DIR", REPO_DIR / "suites"))
+    """Suite protocol files: ``$DEVA_SUITES_DIR`` or the shipped ``suites/``."""
+    return Path(os.environ.get("DEVA_SUITES_DIR", shipped_dir("suites", "suites")))
 
 
 def policies_dir() -> Path:
-    """Policy declarations: ``$DEVA_POLICIES_DIR`` or the repository's ``policies/``."""
-    return Path(os.environ.get("DEVA_POLICIES_DIR", REPO_DIR / "policies"))
+    """Policy declarations: ``$DEVA_POLICIES_DIR`` or the shipped ``policies/``."""
+    return Path(os.environ.get("DEVA_POLICIES_DIR", shipped_dir("policies", "policies")))
+
+
+def reference_dir() -> Path:
+    """Published numbers: ``$DEVA_REFERENCE_DIR`` or the shipped ``results/reference/``."""
+    return Path(os.environ.get("DEVA_REFERENCE_DIR", shipped_dir("results/reference", "reference")))
 
 
 def runs_dir() -> Path:

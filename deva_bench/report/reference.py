@@ -7,14 +7,13 @@ with values in percent (null = not reported / not filled). Table keys match the 
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
 
 from deva_bench.errors import UsageError, suggest
-from deva_bench.paths import REPO_DIR
+from deva_bench.paths import reference_dir
 
 ALL = "paper"  # --compare paper: every reference file
 
@@ -26,11 +25,6 @@ class RefRow:
     source: str
     values: dict[str, float | None]
     file: str
-
-
-def reference_dir() -> Path:
-    """``$DEVA_REFERENCE_DIR`` or the repository's ``results/reference``."""
-    return Path(os.environ.get("DEVA_REFERENCE_DIR", REPO_DIR / "results" / "reference"))
 
 
 def available() -> list[str]:
