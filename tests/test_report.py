@@ -137,7 +137,9 @@ def test_compare_paper_and_cli(libero_run, capsys):
     assert cli(["report", str(libero_run), "--compare", "paper", "--no-plots"]) == 0
     out = capsys.readouterr().out
     assert "Cosmos Policy (own paper) [1]" in out and "98.5" in out
-    assert "DeVA (w/ physical guidance)" in out and "unknown — to be filled" in out
+    ours = next(line for line in out.splitlines() if line.startswith("| DeVA (ours) ["))
+    assert "| 99.2 | 99.6 | 98.8 | 98.4 | 99.2 | 99.0 |" in ours  # the paper's LIBERO row
+    assert "| UVA [" in out and "tab:" not in ours
     assert cli(["report", str(libero_run), "--compare", "nosuchpaper"]) == 2
     assert "Valid: paper" in capsys.readouterr().err
     assert cli(["report", str(libero_run / "missing")]) == 2
@@ -210,3 +212,33 @@ def test_official_variant_suite_feeds_the_liberoplus_table(tmp_path):
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[cols.index("Camera")].startswith("50.0") and cells[cols.index("Noise")].startswith("100.0")
     assert cells[cols.index("Language")].startswith("0.0") and cells[cols.index("Total")].startswith("50.0")
+
+
+def test_compare_paper_robocasa_demos_and_yam_rows(tmp_path, capsys):
+    """--compare paper: RoboCasa rows carry demos per task; a yam run gets the paper's YAM rows."""
+    rc = write_run(tmp_path / "rc", [ep("robocasa_atomic", t, 0, 0, t % 2 == 0) for t in range(24)],
+                   [protocol_dict("robocasa_atomic", n_tasks=24, simulator="robocasa")])
+    rep = build_report(rc, compare="deva_paper")
+    t = next(t for t in rep.tables if t.key == "robocasa")
+    assert t.columns == ["Demos / task", "Average"]
+    ours = next(r for r in t.rows if r.label == "DeVA (ours)")
+    assert ours.cells[0].text == "50" and ours.cells[1].value == 72.0 and "tab:robocasa" in ours.source
+    assert next(r for r in t.rows if r.label == "GR00T-N1 + DreamGen").cells[0].text == "300 (+10K syn.)"
+
+    proto = {**protocol_dict("yam", n_tasks=3, simulator="yam"), "tasks": ["handover", "lift_pot", "pick_bottles"]}
+    credits = {0: [1.0, 0.5], 1: [0.25, 0.75], 2: [0.0, 0.0]}
+    rs = [ep("yam", t, 0, i, c == 1.0, score=c) for t, cs in credits.items() for i, c in enumerate(cs)]
+    yam = write_run(tmp_path / "yam", rs, [proto], policy={"name": "mine"})
+    rep = build_report(yam, compare="deva_paper")
+    t = next(t for t in rep.tables if t.key == "yam")
+    assert t.columns == ["Handover Marker", "Lift Pot", "Pick Up Bottles", "Average"]
+    credit, success = t.rows[0], t.rows[1]
+    assert [c.value for c in credit.cells] == [pytest.approx(75.0), pytest.approx(50.0), pytest.approx(0.0),
+                                               pytest.approx(125 / 3)]
+    assert [c.value for c in success.cells] == [pytest.approx(50.0), 0.0, 0.0, pytest.approx(50 / 3)]
+    paper = {r.label: [c.value for c in r.cells] for r in t.rows[2:]}
+    assert paper["DeVA (ours)"] == [90.0, 68.0, 65.0, 74.0]
+    assert paper["GR00T-n1.6"] == [88.0, 45.0, 10.0, 48.0]
+    assert len(paper) == 4
+    assert cli(["report", str(yam), "--compare", "paper", "--no-plots"]) == 0
+    assert "| Cosmos-Policy [" in capsys.readouterr().out

@@ -11,6 +11,8 @@ AXES = (("camera", "Camera"), ("robot", "Robot"), ("language", "Language"), ("li
         ("background", "Background"), ("noise", "Noise"), ("layout", "Layout"))
 AXIS_ALIASES = {"robot_init": "robot", "lighting": "light", "bg": "background", "lang": "language"}
 ROBOCASA_TASKS = 24
+# The paper's real-world table: task of the (simulated) yam suite -> the paper's column.
+YAM_COLUMNS = (("handover", "Handover Marker"), ("lift_pot", "Lift Pot"), ("pick_bottles", "Pick Up Bottles"))
 
 
 def parse_variant(variant: str) -> tuple[str, int | str | None] | None:
@@ -52,6 +54,16 @@ def is_control(r: EpisodeResult) -> bool:
 
 def is_robocasa(name: str, protocol: dict) -> bool:
     return protocol.get("simulator") == "robocasa" or name.startswith("robocasa")
+
+
+def is_yam(name: str, protocol: dict) -> bool:
+    return protocol.get("simulator") == "yam" or name.startswith("yam")
+
+
+def yam_column(protocol: dict, task: int) -> str | None:
+    """The paper's column for task ``task`` of a yam suite, or None for a task the paper lacks."""
+    tasks = protocol.get("tasks") or []
+    return dict(YAM_COLUMNS).get(tasks[task]) if 0 <= task < len(tasks) else None
 
 
 def suite_label(name: str, protocol: dict) -> str:

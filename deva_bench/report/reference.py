@@ -1,13 +1,15 @@
 """Published numbers in ``results/reference/*.yaml``, shown beside a run with ``--compare``.
 
 A file holds ``source`` (where the numbers come from; ``unknown — to be filled`` when nobody has
-checked them yet) and ``tables``: ``{table key: {columns: [...], rows: [{method, source, values}]}}``
-with values in percent (null = not reported / not filled). Table keys match the report's:
-``libero``, ``libero_plus``, ``robocasa``, ``partial_credit``.
+checked them yet) and ``tables``: ``{table key: {source, columns: [...], rows: [{method, source,
+values, text}]}}`` with values in percent (null = not reported / not filled) and ``text`` for
+non-numeric cells (e.g. demos per task). A row's source defaults to its table's, then the file's.
+Table keys the report shows beside a run: ``libero``, ``libero_plus``, ``robocasa``, ``yam`` (the
+paper's real-world table) and ``partial_credit``; other keys (ablations) are kept for reference.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
@@ -25,6 +27,7 @@ class RefRow:
     source: str
     values: dict[str, float | None]
     file: str
+    text: dict[str, str] = field(default_factory=dict)  # non-numeric cells, e.g. {"Demos / task": "50"}
 
 
 def available() -> list[str]:
@@ -53,15 +56,19 @@ def _read(path: Path) -> list[RefRow]:
     out = []
     for key, table in (doc.get("tables") or {}).items():
         columns = list(table.get("columns") or [])
+        table_source = str(table.get("source") or file_source)
         for row in table.get("rows") or []:
             values = row.get("values") or {}
             bad = [c for c in values if c not in columns]
             if bad:
                 raise UsageError(f"{path.name}: table {key}: unknown column {bad[0]!r} (columns: {', '.join(columns)})")
             for c, v in values.items():
-                if v is not None and not isinstance(v, (int, float)):
+                if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
                     raise UsageError(f"{path.name}: table {key}, {row.get('method')}: {c} must be a number or null")
+            text = row.get("text") or {}
+            if not isinstance(text, dict) or not all(isinstance(v, str) for v in text.values()):
+                raise UsageError(f"{path.name}: table {key}, {row.get('method')}: text must map columns to strings")
             out.append(RefRow(table=key, method=str(row.get("method", "?")),
-                              source=str(row.get("source") or file_source), values=dict(values),
-                              file=path.name))
+                              source=str(row.get("source") or table_source), values=dict(values),
+                              file=path.name, text={str(k): v for k, v in text.items()}))
     return out

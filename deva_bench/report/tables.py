@@ -58,8 +58,14 @@ class RunView:
 
 
 def _ref_rows(refs: list[RefRow], key: str, columns: list[str]) -> list[Row]:
-    return [Row(r.method, [Cell.reference(r.values.get(c)) for c in columns], source=r.source)
+    return [Row(r.method, [Cell(text=r.text[c]) if c in r.text else Cell.reference(r.values.get(c))
+                           for c in columns], source=r.source)
             for r in refs if r.table == key]
+
+
+def _ref_text_columns(refs: list[RefRow], key: str) -> list[str]:
+    """Non-numeric columns the reference rows of ``key`` carry (e.g. RoboCasa's demos per task)."""
+    return sorted({c for r in refs if r.table == key for c in r.text})
 
 
 def _unfilled_note(refs: list[RefRow], key: str) -> list[str]:
@@ -155,8 +161,11 @@ def robocasa_tables(view: RunView, refs: list[RefRow]) -> list[Table]:
     tasks = group_by(eps, lambda r: (r.key.suite, r.key.task))
     stats = {k: summarize(v) for k, v in tasks.items()}
     n_tasks = sum(1 for s in stats.values() if s.n)
-    main = Table("robocasa", "RoboCasa success rate (%)", ["Average"],
-                 [Row(view.label, [average_cell(list(stats.values()))]), *_ref_rows(refs, "robocasa", ["Average"])],
+    extra = _ref_text_columns(refs, "robocasa")  # "Demos / task" of the published rows
+    columns = [*extra, "Average"]
+    main = Table("robocasa", "RoboCasa success rate (%)", columns,
+                 [Row(view.label, [*(Cell() for _ in extra), average_cell(list(stats.values()))]),
+                  *_ref_rows(refs, "robocasa", columns)],
                  [CELL_NOTE, f"Average = mean of per-task success over {n_tasks} of {L.ROBOCASA_TASKS} tasks."])
     main.notes += _unfilled_note(refs, "robocasa")
     rows = [Row(L.task_name(view.protocol(s), t), [Cell.success(st)]) for (s, t), st in stats.items()]
@@ -201,6 +210,36 @@ def partial_credit_table(view: RunView, refs: list[RefRow]) -> Table | None:
     return t
 
 
+def yam_table(view: RunView, refs: list[RefRow]) -> Table | None:
+    """The paper's real-world layout: one column per YAM task + Average; the run's partial credit
+    and success rows, then the published rows (``yam`` reference table)."""
+    suites = [s for s in view.suites if L.is_yam(s, view.protocol(s))]
+    if not suites:
+        return None
+    by_column: dict[str, list[EpisodeResult]] = {}
+    for s in suites:
+        for r in view.control(s):
+            col = L.yam_column(view.protocol(s), r.key.task)
+            if col:
+                by_column.setdefault(col, []).append(r)
+    if not by_column:
+        return None
+    columns = [lab for _, lab in L.YAM_COLUMNS] + ["Average"]
+    stats = {c: summarize(rs) for c, rs in by_column.items()}
+    have = [stats[lab] for _, lab in L.YAM_COLUMNS if lab in stats]
+    credit = [Cell.score(stats[c]) if c in stats else Cell() for c in columns[:-1]]
+    means = [st.score_mean for st in have if st.score_mean is not None]
+    credit.append(Cell(value=100 * sum(means) / len(means)) if len(means) == len(L.YAM_COLUMNS) else Cell())
+    success = [Cell.success(stats[c]) if c in stats else Cell() for c in columns[:-1]]
+    success.append(average_cell(have) if len(have) == len(L.YAM_COLUMNS) else Cell())
+    rows = [Row(f"{view.label} (partial credit)", credit), Row(f"{view.label} (success)", success),
+            *_ref_rows(refs, "yam", columns)]
+    notes = [CELL_NOTE, "Average = equal-weight mean over the three tasks (shown only when all are in the run).",
+             f"This run: the simulated suite ({', '.join(suites)}). Published rows (if any): the paper's real "
+             "I2RT YAM robot, 10 trials per task; the paper calls them success rates."]
+    return Table("yam", "YAM bimanual tasks, paper layout (%)", columns, rows, notes)
+
+
 def suites_table(view: RunView) -> Table:
     """Every suite of the run (control episodes): success, episodes, errors, mean steps to success."""
     rows = []
@@ -237,7 +276,7 @@ def task_table(view: RunView, suite: str) -> Table:
 
 
 def main_tables(view: RunView, refs: list[RefRow]) -> list[Table]:
-    """The paper-layout tables that apply to this run (LIBERO, LIBERO-Plus, RoboCasa, partial credit)."""
+    """The paper-layout tables that apply to this run (LIBERO, LIBERO-Plus, RoboCasa, partial credit, YAM)."""
     out: list[Table] = []
     t = libero_table(view, refs)
     if t:
@@ -245,6 +284,9 @@ def main_tables(view: RunView, refs: list[RefRow]) -> list[Table]:
     out += liberoplus_tables(view, refs)
     out += robocasa_tables(view, refs)
     t = partial_credit_table(view, refs)
+    if t:
+        out.append(t)
+    t = yam_table(view, refs)
     if t:
         out.append(t)
     return out
