@@ -11,6 +11,7 @@ from deva_bench.report.build import summary_text
 from deva_bench.report.render import render
 from deva_bench.report.synthetic import make_run, protocol_dict, write_run
 from deva_bench.scoring import wilson_interval
+from deva_bench.errors import UsageError
 from deva_bench.types import EpisodeKey, EpisodeResult
 
 LIBERO = ["libero_spatial", "libero_object", "libero_goal", "libero_10"]
@@ -242,3 +243,35 @@ def test_compare_paper_robocasa_demos_and_yam_rows(tmp_path, capsys):
     assert len(paper) == 4
     assert cli(["report", str(yam), "--compare", "paper", "--no-plots"]) == 0
     assert "| Cosmos-Policy [" in capsys.readouterr().out
+
+
+def test_one_axis_vocabulary_for_perturb_and_report(tmp_path):
+    """The report reads variants with perturb's parser and names axes as `deva-bench perturb` does."""
+    from deva_bench.perturb import variants as V
+    from deva_bench.report import layout as L
+    from deva_bench.report.build import report_dict
+
+    assert L.parse_variant is V.parse_variant and L.AXES is V.AXES
+    rs = [ep("libero_spatial", 0, 0, i, i < 1, variant=v) for i, v in enumerate(["robot_init:2", "lighting:4", ""])]
+    rep = build_report(write_run(tmp_path / "v", rs, [protocol_dict("libero_spatial")]))
+    assert set(report_dict(rep)["perturbation"]) == {"robot_init", "lighting"}
+    main = next(t for t in rep.tables if t.key == "libero_plus")
+    assert cell(main, 0, "Robot").value == 100.0 and cell(main, 0, "Light").value == 0.0
+    assert len(main.columns) == len(set(main.columns))
+    bad = write_run(tmp_path / "bad", [ep("libero_spatial", 0, 0, 0, True, variant="light:2")],
+                    [protocol_dict("libero_spatial")])
+    with pytest.raises(UsageError, match="unknown perturbation axis 'light'"):
+        build_report(bad)
+
+
+def test_one_markdown_table_writer():
+    """Every Markdown table in the package comes from render.markdown_table; cells cannot break it."""
+    from pathlib import Path
+
+    import deva_bench
+    from deva_bench.report.render import markdown_table
+
+    writers = [p for p in Path(deva_bench.__file__).parent.rglob("*.py") if "---|" in p.read_text()]
+    assert [p.name for p in writers] == ["render.py"]
+    md = markdown_table(["Task", "Success"], [["pick a|b", 1.5], ["two\nlines", "–"]])
+    assert md.splitlines() == ["| Task | Success |", "|---|---:|", "| pick a\\|b | 1.5 |", "| two lines | – |"]

@@ -21,7 +21,8 @@ def add_arguments(p):
     p.add_argument("csv", metavar="TRIALS.csv", help="one row per trial; column 'stages' = names separated by ';'")
     p.add_argument("--rubric", required=True,
                    help="a yam task name (suites/yam/<name>.yaml) or the path of a rubric YAML file")
-    p.add_argument("--json", metavar="FILE", help="also write the per-trial scores and summary as JSON")
+    p.add_argument("--json", metavar="FILE", help="also write the per-trial scores and summary as JSON "
+                                                  "(its folder must exist)")
 
 
 def _rubric(ref: str):
@@ -40,7 +41,16 @@ def read_trials(path: str, rubric) -> list[tuple[str, list[str]]]:
     p = Path(path)
     if not p.is_file():
         raise UsageError(f"no such CSV file {path}")
-    with p.open(newline="") as f:
+    try:
+        return _read_rows(p, path, rubric)
+    except UnicodeDecodeError as e:
+        raise UsageError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start}); save the CSV as UTF-8") from None
+    except csv.Error as e:
+        raise UsageError(f"{path}: not a readable CSV file ({e})") from None
+
+
+def _read_rows(p: Path, path: str, rubric) -> list[tuple[str, list[str]]]:
+    with p.open(newline="", encoding="utf-8-sig") as f:
         reader = csv.DictReader(f)
         if not reader.fieldnames or "stages" not in reader.fieldnames:
             raise UsageError(f"{path}: needs a 'stages' column (got {reader.fieldnames})")
@@ -72,12 +82,15 @@ def summarize(rubric, trials: list[tuple[str, list[str]]]) -> dict:
 
 
 def main(args) -> int:
+    from deva_bench.commands.options import check_output_file
+
+    check_output_file(args.json, "--json")
     rubric = _rubric(args.rubric)
     summary = summarize(rubric, read_trials(args.csv, rubric))
     print(f"rubric {rubric.name} ({rubric.source}), {summary['trials']} trials")
-    print("\n| Trial | Credit |\n|---|---:|")
-    for tid, s in summary["scores"].items():
-        print(f"| {tid} | {s:g} |")
+    from deva_bench.report.render import markdown_table
+
+    print("\n" + markdown_table(["Trial", "Credit"], [(tid, f"{s:g}") for tid, s in summary["scores"].items()]))
     if summary["trials"]:
         print(f"\nmean partial credit {100 * summary['mean_partial_credit']:.1f}%, "
               f"full success {100 * summary['full_success_rate']:.1f}%")

@@ -42,9 +42,10 @@ def _layout(suite: str, field: str, n: int) -> list[str]:
 
 
 def _markdown(title: str, fields: dict[str, Any]) -> str:
-    rows = "\n".join(f"| {k} | {json.dumps(v, default=str) if not isinstance(v, str) else v} |"
-                     for k, v in fields.items())
-    return f"### {title}\n\n| | |\n|---|---|\n{rows}\n"
+    from deva_bench.report.render import markdown_table
+
+    rows = [(k, v if isinstance(v, str) else json.dumps(v, default=str)) for k, v in fields.items()]
+    return f"### {title}\n\n{markdown_table(('', ''), rows, numeric=False)}\n"
 
 
 class RerunRecorder:

@@ -1,33 +1,22 @@
-"""Which suites feed which paper table, and how perturbation variants are named."""
+"""Which suites feed which paper table, and which perturbation an episode had.
+
+Axis names, labels and the variant parser are :mod:`deva_bench.perturb.variants`' (one vocabulary).
+"""
 from __future__ import annotations
 
+from deva_bench.perturb.variants import AXES, AXIS_LABELS, parse_variant
 from deva_bench.types import EpisodeResult
 
 LIBERO_COLUMNS = (("libero_spatial", "Spatial"), ("libero_object", "Object"), ("libero_goal", "Goal"),
                   ("libero_10", "Long"))
 SHORT = ("libero_spatial", "libero_object", "libero_goal")
 EXTRA_LIBERO = (("libero_90", "LIBERO-90"),)
-AXES = (("camera", "Camera"), ("robot", "Robot"), ("language", "Language"), ("light", "Light"),
-        ("background", "Background"), ("noise", "Noise"), ("layout", "Layout"))
-AXIS_ALIASES = {"robot_init": "robot", "lighting": "light", "bg": "background", "lang": "language"}
 ROBOCASA_TASKS = 24
 # The paper's real-world table: task of the (simulated) yam suite -> the paper's column.
 YAM_COLUMNS = (("handover", "Handover Marker"), ("lift_pot", "Lift Pot"), ("pick_bottles", "Pick Up Bottles"))
 
 
-def parse_variant(variant: str) -> tuple[str, int | str | None] | None:
-    """``"camera:3"`` → ("camera", 3); ``"noise"`` → ("noise", None); ``""`` (control) → None."""
-    if not variant:
-        return None
-    axis, _, level = variant.partition(":")
-    axis = AXIS_ALIASES.get(axis.strip().lower(), axis.strip().lower())
-    level = level.strip()
-    if not level:
-        return axis, None
-    return axis, int(level) if level.lstrip("-").isdigit() else level
-
-
-def perturbation_of(r: EpisodeResult) -> tuple[str, int | str | None] | None:
+def perturbation_of(r: EpisodeResult) -> tuple[str, int | None] | None:
     """(axis, level) of a perturbed episode, else None.
 
     From the key's variant (``deva-bench perturb``: "camera:3"), or, for suites whose tasks are
@@ -38,14 +27,14 @@ def perturbation_of(r: EpisodeResult) -> tuple[str, int | str | None] | None:
         return parsed
     p = (r.extra or {}).get("perturbation")
     if isinstance(p, dict) and p.get("official") and p.get("axis"):
-        axis = AXIS_ALIASES.get(str(p["axis"]).lower(), str(p["axis"]).lower())
         level = p.get("level")
-        return axis, (int(level) if isinstance(level, (int, float)) and level else None)
+        return str(p["axis"]), (int(level) if isinstance(level, (int, float)) and level else None)
     return None
 
 
 def axis_label(axis: str) -> str:
-    return dict(AXES).get(axis, axis.replace("_", " ").title())
+    """The LIBERO-Plus table's column for ``axis`` (an axis outside the vocabulary: its own name)."""
+    return AXIS_LABELS.get(axis, axis.replace("_", " ").title())
 
 
 def is_control(r: EpisodeResult) -> bool:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-from typing import Iterable
+from typing import Iterable, Sequence
 
 from deva_bench.report.table import Cell, Table
 
@@ -28,18 +28,31 @@ def cell_text(c: Cell, latex: bool = False) -> str:
     return s
 
 
+def markdown_table(header: Sequence[str], rows: Iterable[Sequence[object]], numeric: bool = True) -> str:
+    """The one GitHub-Markdown table writer: header, separator, one line per row (no trailing newline).
+
+    The first column is left-aligned; the others right-aligned when ``numeric`` (else left). Cells
+    are ``str()``-ed with ``|`` escaped and newlines folded, so any text is safe.
+    """
+    def line(cells) -> str:
+        return "| " + " | ".join(str(c).replace("|", "\\|").replace("\n", " ") for c in cells) + " |"
+
+    sep = "|---|" + ("---:|" if numeric else "---|") * (len(header) - 1)
+    return "\n".join([line(header), sep, *(line(r) for r in rows)])
+
+
 def to_markdown(tables: Iterable[Table]) -> str:
     out = []
     for t in tables:
         out.append(f"### {t.title}\n")
-        out.append("| " + " | ".join([t.label_header, *t.columns]) + " |")
-        out.append("|" + "---|" + "---:|" * len(t.columns))
         sources: dict[str, int] = {}
+        rows = []
         for r in t.rows:
             label = r.label
             if r.source:
                 label += f" [{sources.setdefault(r.source, len(sources) + 1)}]"
-            out.append("| " + " | ".join([label, *(cell_text(c) for c in r.cells)]) + " |")
+            rows.append([label, *(cell_text(c) for c in r.cells)])
+        out.append(markdown_table([t.label_header, *t.columns], rows))
         for n in t.notes:
             out.append(f"\n{n}")
         for src, i in sources.items():

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from deva_bench.report import layout as L
 from deva_bench.report.reference import RefRow
 from deva_bench.report.table import Cell, Row, Table, average_cell
-from deva_bench.scoring.summary import SuccessStats, group_by, summarize
+from deva_bench.scoring.summary import group_by, summarize
 from deva_bench.types import EpisodeResult
 
 
@@ -115,7 +115,7 @@ def perturbed(view: RunView) -> list[EpisodeResult]:
 
 def axes_present(view: RunView) -> list[str]:
     seen = {L.perturbation_of(r)[0] for r in perturbed(view)}
-    known = [a for a, _ in L.AXES if a in seen]
+    known = [a for a in L.AXES if a in seen]
     return known + sorted(seen - set(known))
 
 
@@ -128,7 +128,7 @@ def liberoplus_tables(view: RunView, refs: list[RefRow]) -> list[Table]:
     control = [r for r in view.results if L.perturbation_of(r) is None and r.key.suite in suites]
     axes = axes_present(view)
     by_axis = group_by(pert, lambda r: L.perturbation_of(r)[0])
-    columns = [L.axis_label(a) for a, _ in L.AXES] + [L.axis_label(a) for a in axes if a not in dict(L.AXES)]
+    columns = [L.axis_label(a) for a in L.AXES] + [L.axis_label(a) for a in axes if a not in L.AXES]
     cells = []
     for col in columns:
         axis = next((a for a in axes if L.axis_label(a) == col), None)
@@ -290,7 +290,3 @@ def main_tables(view: RunView, refs: list[RefRow]) -> list[Table]:
     if t:
         out.append(t)
     return out
-
-
-def suite_stats(view: RunView) -> dict[str, SuccessStats]:
-    return {s: summarize(view.control(s)) for s in view.suites}
