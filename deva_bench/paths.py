@@ -20,14 +20,26 @@ def shipped_dir(repo_path: str, packaged_name: str) -> Path:
     return packaged if packaged.is_dir() else REPO_DIR / repo_path
 
 
+def _env_dir(var: str) -> Path | None:
+    """The folder named by ``$var``; a UsageError if it is set to a folder that does not exist."""
+    value = os.environ.get(var)
+    if not value:
+        return None
+    if not Path(value).is_dir():
+        from deva_bench.errors import UsageError
+
+        raise UsageError(f"{var}={value}: no such folder")
+    return Path(value)
+
+
 def suites_dir() -> Path:
-    """Suite protocol files: ``$DEVA_SUITES_DIR`` or the shipped ``suites/``."""
-    return Path(os.environ.get("DEVA_SUITES_DIR", shipped_dir("suites", "suites")))
+    """Suite protocol files: ``$DEVA_SUITES_DIR`` (must exist) or the shipped ``suites/``."""
+    return _env_dir("DEVA_SUITES_DIR") or shipped_dir("suites", "suites")
 
 
 def policies_dir() -> Path:
-    """Policy declarations: ``$DEVA_POLICIES_DIR`` or the shipped ``policies/``."""
-    return Path(os.environ.get("DEVA_POLICIES_DIR", shipped_dir("policies", "policies")))
+    """Policy declarations: ``$DEVA_POLICIES_DIR`` (must exist) or the shipped ``policies/``."""
+    return _env_dir("DEVA_POLICIES_DIR") or shipped_dir("policies", "policies")
 
 
 def reference_dir() -> Path:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -79,35 +80,101 @@ class Catalog:
         return sorted([*self.suites, *self.groups, *self.aliases])
 
 
+INIT_STATE_RULES = ("episode", "none")
+
+
+def _int(v: Any, key: str, low: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ValueError(f"{key} must be an integer, got {v!r}")
+    if v < low:
+        raise ValueError(f"{key} must be >= {low}, got {v}")
+    return v
+
+
+def _ints(v: Any, key: str, low: int, n: int | None = None, unique: bool = False) -> tuple[int, ...]:
+    if not isinstance(v, (list, tuple)) or not v or (n is not None and len(v) != n):
+        raise ValueError(f"{key} must be a list of {n or 'one or more'} integers, got {v!r}")
+    out = tuple(_int(x, f"{key}[{i}]", low) for i, x in enumerate(v))
+    if unique and len(set(out)) != len(out):
+        raise ValueError(f"{key} lists a value twice: {list(out)}")
+    return out
+
+
+def _floats(v: Any, key: str) -> tuple[float, ...]:
+    if not isinstance(v, (list, tuple)):
+        raise ValueError(f"{key} must be a list of numbers, got {v!r}")
+    out = []
+    for i, x in enumerate(v):
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            raise ValueError(f"{key}[{i}] must be a finite number, got {x!r}")
+        out.append(float(x))
+    return tuple(out)
+
+
+def _strs(v: Any, key: str, nonempty: bool) -> tuple[str, ...]:
+    if not isinstance(v, (list, tuple)) or (nonempty and not v):
+        raise ValueError(f"{key} must be a list of {'one or more ' if nonempty else ''}names, got {v!r}")
+    out = tuple(str(x) for x in v)
+    dup = next((x for x in out if out.count(x) > 1), None)
+    if dup is not None:
+        raise ValueError(f"{key} lists {dup!r} twice")
+    return out
+
+
+def _check_options(v: Any, key: str) -> None:
+    """Simulator options: numbers must be finite; ``init_states_per_task`` an integer >= 1."""
+    if isinstance(v, float) and not math.isfinite(v):
+        raise ValueError(f"{key} must be a finite number, got {v}")
+    if isinstance(v, dict):
+        for k, x in v.items():
+            _check_options(x, f"{key}.{k}" if key else str(k))
+    elif isinstance(v, (list, tuple)):
+        for i, x in enumerate(v):
+            _check_options(x, f"{key}[{i}]")
+
+
 def _build(name: str, raw: dict[str, Any], defaults: dict[str, Any], source: str) -> SuiteProtocol:
+    """Validate one suite entry (every typed field, numbers range-checked) into a protocol."""
+    if raw is not None and not isinstance(raw, dict):
+        raise UsageError(f"{source}: suite {name!r} must be a mapping, got {type(raw).__name__}")
     merged = {**defaults, **(raw or {})}
     missing = [k for k in ("simulator", "env_entry_point", "tasks", "max_steps") if k not in merged]
     if missing:
         raise UsageError(f"{source}: suite {name!r} is missing {', '.join(missing)}")
-    unknown_typed = {k: v for k, v in merged.items() if k in _TYPED}
+    typed = {k: v for k, v in merged.items() if k in _TYPED}
     options = {k: v for k, v in merged.items() if k not in _TYPED}
     try:
+        action_dim = _int(typed.get("action_dim", 7), "action_dim", 1)
+        settle_action = _floats(typed.get("settle_action", ()), "settle_action")
+        if settle_action and len(settle_action) != action_dim:
+            raise ValueError(f"settle_action has {len(settle_action)} values, action_dim is {action_dim}")
+        init_state = str(typed.get("init_state", "episode"))
+        if init_state not in INIT_STATE_RULES:
+            raise ValueError(f"init_state must be one of {', '.join(INIT_STATE_RULES)}, got {init_state!r}")
+        if "init_states_per_task" in options:
+            _int(options["init_states_per_task"], "init_states_per_task", 1)
+        _check_options(options, "")
         return SuiteProtocol(
             name=name,
-            simulator=str(unknown_typed["simulator"]),
-            env_entry_point=str(unknown_typed["env_entry_point"]),
-            tasks=tuple(str(t) for t in unknown_typed["tasks"]),
-            max_steps=int(unknown_typed["max_steps"]),
-            settle_steps=int(unknown_typed.get("settle_steps", 0)),
-            settle_action=tuple(float(a) for a in unknown_typed.get("settle_action", ())),
-            cameras=tuple(unknown_typed.get("cameras", ())),
-            resolution=tuple(int(x) for x in unknown_typed.get("resolution", (256, 256))),
-            rollouts_per_task=int(unknown_typed.get("rollouts_per_task", 50)),
-            seeds=tuple(int(s) for s in unknown_typed.get("seeds", (0, 1, 2))),
-            init_state=str(unknown_typed.get("init_state", "episode")),
-            action_dim=int(unknown_typed.get("action_dim", 7)),
-            label=str(unknown_typed.get("label", name)),
-            description=str(unknown_typed.get("description", "")),
+            simulator=str(typed["simulator"]),
+            env_entry_point=str(typed["env_entry_point"]),
+            tasks=_strs(typed["tasks"], "tasks", nonempty=True),
+            max_steps=_int(typed["max_steps"], "max_steps", 1),
+            settle_steps=_int(typed.get("settle_steps", 0), "settle_steps", 0),
+            settle_action=settle_action,
+            cameras=_strs(typed.get("cameras", ()), "cameras", nonempty=False),
+            resolution=_ints(typed.get("resolution", (256, 256)), "resolution", 1, n=2),
+            rollouts_per_task=_int(typed.get("rollouts_per_task", 50), "rollouts_per_task", 1),
+            seeds=_ints(typed.get("seeds", (0, 1, 2)), "seeds", 0, unique=True),
+            init_state=init_state,
+            action_dim=action_dim,
+            label=str(typed.get("label", name)),
+            description=str(typed.get("description", "")),
             options=options,
             source=source,
         )
     except (TypeError, ValueError) as e:
-        raise UsageError(f"{source}: suite {name!r} has a bad value: {e}") from None
+        raise UsageError(f"{source}: suite {name!r}: {e}") from None
 
 
 def load_catalog_from(directory: Path) -> Catalog:
@@ -117,18 +184,26 @@ def load_catalog_from(directory: Path) -> Catalog:
     aliases: dict[str, str] = {}
     for path in sorted(Path(directory).glob("*.yaml")):
         try:
-            doc = yaml.safe_load(path.read_text()) or {}
+            doc = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+        except UnicodeDecodeError as e:
+            raise UsageError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
         except yaml.YAMLError as e:
             raise UsageError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
         if not isinstance(doc, dict) or not isinstance(doc.get("suites"), dict):
             raise UsageError(f"{path}: expected a mapping with a 'suites' mapping")
         defaults = doc.get("defaults") or {}
+        groups_doc, aliases_doc = doc.get("groups") or {}, doc.get("aliases") or {}
+        if not all(isinstance(x, dict) for x in (defaults, groups_doc, aliases_doc)):
+            raise UsageError(f"{path}: 'defaults', 'groups' and 'aliases' must be mappings")
+        if not all(isinstance(m, list) for m in groups_doc.values()):
+            raise UsageError(f"{path}: each group must be a list of suite names")
         for name, raw in doc["suites"].items():
+            name = str(name)
             if name in suites:
                 raise UsageError(f"{path}: suite {name!r} is declared twice")
             suites[name] = _build(name, raw, defaults, path.name)
-        groups.update({g: tuple(m) for g, m in (doc.get("groups") or {}).items()})
-        aliases.update(doc.get("aliases") or {})
+        groups.update({str(g): tuple(str(x) for x in m) for g, m in groups_doc.items()})
+        aliases.update({str(a): str(t) for a, t in aliases_doc.items()})
     return Catalog(suites, groups, aliases)
 
 

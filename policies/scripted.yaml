@@ -1,7 +1,5 @@
 name: scripted
-description: Meta-World's shipped scripted expert for each task (metaworld.policies); reads obs["sim_obs"]. Meta-World suites only.
-adapter: "deva_bench.policy.scripted:ScriptedPolicy"
-takes_action_dim: true   # checked: must be 4 (Meta-World)
-args: {}
-chunk:
-  execute: 1
+description: "The suite's own scripted expert (Meta-World: metaworld_expert; yam: yam_expert, the full plan). Incomplete yam experts: yam_expert_<variant>."
+experts:                 # simulator -> policy; other suites have no scripted expert (a one-line error)
+  metaworld: metaworld_expert
+  yam: yam_expert

@@ -73,5 +73,36 @@ def test_extra_policy_dirs_add_user_policies(tmp_path, monkeypatch):
     decls = load_declarations()
     assert "mine" in decls and "zero" in decls and decls["mine"].source.endswith("mine.yaml")
     (tmp_path / "dup.yaml").write_text('name: zero\nadapter: "deva_bench.policy.baselines:ZeroPolicy"\n')
+    assert "zero" not in load_declarations() and "mine" in load_declarations()  # ambiguous, others still load
     with pytest.raises(UsageError, match="already declared"):
-        load_declarations()
+        make_policy("zero")
+
+
+def test_scripted_picks_the_suites_own_expert():
+    """`--policy scripted` is Meta-World's expert on Meta-World, yam's full expert on yam, an error elsewhere."""
+    from deva_bench.policy.scripted import ScriptedPolicy
+    from deva_bench.policy.yam_scripted import YamScriptedExpert
+
+    mw, decl, _ = make_policy("scripted", action_dim=4, simulator="metaworld")
+    assert isinstance(mw, ScriptedPolicy) and decl.name == "metaworld_expert"
+    yam, decl, args = make_policy("scripted", action_dim=14, simulator="yam")
+    assert isinstance(yam, YamScriptedExpert) and decl.name == "yam_expert" and args["variant"] == "full"
+    with pytest.raises(UsageError, match="libero suites have no scripted expert") as e:
+        make_policy("scripted", action_dim=7, simulator="libero")
+    assert "metaworld: metaworld_expert" in str(e.value) and "\n" not in str(e.value)
+    with pytest.raises(UsageError, match="run it on a suite or name one"):
+        make_policy("scripted")
+    _, decl, args = make_policy("yam_expert_lift_only", action_dim=14)  # incomplete experts keep their names
+    assert args["variant"] == "lift_only"
+
+
+def test_run_scripted_on_a_suite_without_expert_is_one_line(tmp_path, monkeypatch, capsys):
+    from deva_bench.cli import main
+
+    (tmp_path / "toy.yaml").write_text('suites:\n  toy:\n    simulator: libero\n    env_entry_point: "deva_bench.envs.libero.env:LiberoEnv"\n'
+                                       '    tasks: [a]\n    max_steps: 5\n')
+    monkeypatch.setenv("DEVA_SUITES_DIR", str(tmp_path))
+    assert main(["run", "toy", "--policy", "scripted", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "libero suites have no scripted expert for policy 'scripted'" in err[0]
+    assert not (tmp_path / "r").exists()

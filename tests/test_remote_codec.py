@@ -122,3 +122,42 @@ def test_mapping_errors():
     assert resolve_mapping("deva").encode({"a": 1}) == {"a": 1}
     dt = ObservationMapping.from_decl({"s": {"from": "state", "dtype": "float32"}}).encode(_obs())
     assert dt["s"].dtype == np.float32
+
+
+def test_limits_refuse_each_oversized_part_from_its_header():
+    import struct
+    from deva_bench.policy.base import PolicySpec
+    from deva_bench.policy.remote.errors import FrameTooBig
+    limits = codec.FrameLimits(max_bytes=2**20, max_bin_len=1000, max_str_len=100, max_array_len=10,
+                               max_map_len=5, max_items=50)
+    for frame, words in [
+        (b"\xdd\xff\xff\xff\xff", "exceeds max_array_len"),  # 4 G entries claimed, 5 bytes sent
+        (b"\xdf\xff\xff\xff\xff", "exceeds max_map_len"),
+        (b"\xdb" + struct.pack(">I", 101) + b"x" * 101, "exceeds max_str_len"),
+        (b"\xc6" + struct.pack(">I", 1001) + b"x" * 1001, "exceeds max_bin_len"),
+        (msgpack.packb([[0] * 10] * 6), "more than 50 map/array entries"),
+        (b"x" * (2**20 + 1), "exceeds this server's limit"),
+    ]:
+        with pytest.raises(FrameTooBig, match=words):
+            codec.unpackb(frame, limits)
+    with pytest.raises(FrameError, match="extension type"):
+        codec.unpackb(msgpack.packb(msgpack.ExtType(3, b"")), limits)
+    spec = PolicySpec(action_dim=7, cameras=("a", "b"), state_dim=5000)
+    sized = codec.FrameLimits.for_spec(spec, 10 * 2**20, wire_keys=4)
+    assert sized.max_bytes == sized.max_bin_len == 10 * 2**20 and sized.max_array_len == 5000
+    assert sized.max_map_len == 256 + 2 + 4
+    real = codec.packb(_obs())  # an honest observation passes the default limits
+    assert sorted(codec.unpackb(real, codec.FrameLimits())) == ["images", "instruction", "state"]
+
+
+def test_random_and_truncated_frames_only_ever_raise_frame_errors():
+    rng = np.random.default_rng(3)
+    real = codec.packb({**_obs(), "n": [1.5, float("nan"), {"k": None}]})
+    limits = codec.FrameLimits()
+    for i in range(3000):
+        frame = (rng.integers(0, 256, int(rng.integers(1, 64)), dtype=np.uint8).tobytes() if i % 2
+                 else real[:int(rng.integers(1, len(real)))])
+        try:
+            codec.unpackb(frame, limits)
+        except FrameError:
+            pass

@@ -2,6 +2,7 @@
 import asyncio
 import re
 import socket
+import struct
 import threading
 import time
 import urllib.error
@@ -193,17 +194,107 @@ def test_bad_requests_get_an_error_text_then_close(serve, payload, words):
     assert code == 1003
 
 
-def test_oversized_messages(serve):
+def test_oversized_messages_get_an_error_text_then_1009(serve):
     srv = serve(max_message_bytes=100_000)
-    big = codec.packb(obs(size=200))  # 120 kB: over the limit, under the hard cap (2x): text + close
-    reply, code = raw_exchange(srv.url, big)
-    assert "exceeds this server's limit of 100000" in reply and code == 1009
-    with connect(srv.url, max_size=None, proxy=None) as ws:  # over 2x: the websocket layer closes (1009)
-        ws.recv(timeout=5)
-        ws.send(codec.packb(obs(size=300)))
-        with pytest.raises(ConnectionClosed) as closed:
-            ws.recv(timeout=5)
-        assert closed.value.rcvd.code == 1009
+    for size in (200, 600):  # 120 kB and 1 MB: refused from the websocket header, before the payload is read
+        reply, code = raw_exchange(srv.url, codec.packb(obs(size=size)))
+        assert isinstance(reply, str) and reply.startswith("deva-bench serve: message too big"), reply
+        assert "exceeds limit of 100000 bytes" in reply and code == 1009
+    assert srv.metadata()["deva_bench"]["limits"]["max_bytes"] == 100_000
+
+
+def episode(**kw):
+    return {"suite": "libero_goal", "task": 0, "task_name": "t", "instruction": "i", "seed": 0, "episode": 0, **kw}
+
+
+@pytest.mark.parametrize("mapping, payload, words", [  # each raised out of the server before (1011, no text)
+    ("deva", codec.packb({**obs(), "__deva_episode__": episode(task=float("inf"))}), "'task' must be an integer, got inf"),
+    ("deva", codec.packb({**obs(), "__deva_episode__": episode(seed=float("-inf"))}), "'seed' must be an integer"),
+    ("deva", codec.packb({**obs(), "__deva_episode__": episode(extra={"a": {"deep": [1]}})}), "'extra' must be a map"),
+    ("openpi_libero", codec.packb({"observation/image": np.zeros((8, 8, 3), np.uint8), "observation/wrist_image": 1,
+                                   "observation/state": np.zeros(8), "prompt": "x", "images": 5}),
+     "wire key 'images' collides with mapping 'openpi_libero'"),
+])
+def test_faults_in_a_frame_are_error_texts_and_the_server_goes_on(serve, mapping, payload, words):
+    from deva_bench.policy.remote.mapping import resolve_mapping
+    srv = serve(mapping=resolve_mapping(mapping))
+    reply, code = raw_exchange(srv.url, payload)
+    assert isinstance(reply, str) and re.search(words, reply) and code == 1003, (reply, code)
+    good = RemotePolicy(url=srv.url, action_dim=D, mapping=mapping)
+    o = obs(4.0) if mapping == "deva" else {**obs(4.0), "images": {"agentview": np.zeros((8, 8, 3), np.uint8),
+                                                                   "robot0_eye_in_hand": np.zeros((8, 8, 3), np.uint8)}}
+    assert good.act([0], [o])[0][0, 0] == 4.0
+
+
+class BrokenMetadataServer(PolicyServer):
+    def metadata(self):
+        return {"policy": object()}  # cannot be encoded: a server fault, not the client's
+
+
+def test_a_server_fault_is_an_error_text_then_1011():
+    srv = BrokenMetadataServer(TagPolicy(), port=0)
+    srv.start()
+    try:
+        with connect(srv.url, proxy=None) as ws:
+            reply = ws.recv(timeout=5)
+            with pytest.raises(ConnectionClosed) as closed:
+                ws.recv(timeout=5)
+        assert isinstance(reply, str) and reply.startswith("deva-bench serve: internal error: TypeError"), reply
+        assert closed.value.rcvd.code == 1011
+    finally:
+        srv.stop()
+
+
+def _rss_peak_mb():
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+BIG = 31 * 2**20
+
+
+@pytest.mark.parametrize("payload, words", [
+    # the frame: a 31 MiB map of empty maps (2.35 GB and a 12 s freeze before)
+    (b"\xdf" + struct.pack(">I", BIG // 6) + b"".join(b"\xce" + struct.pack(">I", i) + b"\x80" for i in range(BIG // 6)),
+     r"exceeds max_map_len"),
+    (b"\xdd" + struct.pack(">I", BIG) + b"\x80" * BIG, r"exceeds max_array_len"),  # array of empty maps
+    # lists within max_array_len, 30 M of them: refused by the entry count
+    (b"\x81\xa1k\xdc\x03\xe8" + (b"\xdc\x00\x1e" + (b"\xdc\x03\xe8" + b"\x90" * 1000) * 30) * 1000,
+     r"more than 65536 map/array entries"),
+])
+def test_huge_container_frames_are_refused_fast_and_small(serve, payload, words):
+    srv = serve(TagPolicy(), max_message_bytes=32 * 2**20)
+    good = RemotePolicy(url=srv.url, action_dim=D)
+    good.act([0], [obs(1.0)])
+    rss0, latencies, done = _rss_peak_mb(), [], threading.Event()
+
+    def keep_asking():
+        while not done.is_set():
+            t = time.perf_counter()
+            good.act([0], [obs(1.0)])
+            latencies.append(time.perf_counter() - t)
+            time.sleep(0.002)
+    asker = threading.Thread(target=keep_asking)
+    asker.start()
+    try:
+        t = time.perf_counter()
+        reply, code = raw_exchange(srv.url, payload)
+        elapsed = time.perf_counter() - t
+    finally:
+        done.set()
+        asker.join(10)
+    assert isinstance(reply, str) and re.search(words, reply) and code == 1009, (reply, code)
+    assert elapsed < 3.0 and _rss_peak_mb() - rss0 < 300, (elapsed, _rss_peak_mb() - rss0)
+    assert latencies and max(latencies) < 2.0  # the other client was never frozen for seconds
+
+
+def test_deep_nesting_and_extension_types_are_refused(serve):
+    srv = serve()
+    for payload, words in [(b"\x91" * 100_000 + b"\xc0", "not msgpack"), (b"\xc7\x00\x05", "extension type"),
+                           (b"\x81\xa1k\xdb" + struct.pack(">I", 2**20) + b"x" * 2**20, "exceeds max_str_len")]:
+        reply, code = raw_exchange(srv.url, payload)
+        assert isinstance(reply, str) and words in reply, reply
+        assert code in (1003, 1009)
 
 
 @pytest.mark.parametrize("mode, words", [("nan", "non-finite"), ("shape", r"expected \(T, 7\)"),

@@ -26,14 +26,16 @@ def add_arguments(p):
     p.add_argument("--record", choices=["rerun", "video"], help="recording overhead: same as --mode record --arg kind=...")
     p.add_argument("--n", type=int, default=None, help="number of repetitions (mode default if unset)")
     p.add_argument("--arg", action="append", metavar="KEY=VALUE", help="a keyword argument of the mode's function")
-    p.add_argument("--json", metavar="PATH", help="also write the result to PATH")
+    p.add_argument("--json", metavar="PATH", help="also write the result to PATH (its folder must exist)")
 
 
 def main(args) -> int:
+    from deva_bench.commands.options import check_output_file
     from deva_bench.errors import UsageError
     from deva_bench.policy.registry import parse_policy_args
     from deva_bench.registry import load_ref
 
+    check_output_file(args.json, "--json")
     kwargs = parse_policy_args(args.arg)
     mode = args.mode
     if args.policy == "remote":

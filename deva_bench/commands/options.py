@@ -67,3 +67,21 @@ def recorder_factory_from_args(args):
     if args.record_raw:
         opts["jpeg_quality"] = None
     return make_recorder_factory(kind, opts)
+
+
+def check_output_file(path: str | None, flag: str) -> None:
+    """Before any work: ``path`` (a file a verb will write, e.g. ``--json``) must lie in an existing
+    folder and not be a folder itself. Missing folders are not created (a typo would go unnoticed);
+    the error names the folder."""
+    from pathlib import Path
+
+    from deva_bench.errors import UsageError
+
+    if not path:
+        return
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{flag} {path}: is a folder; give a file name")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise UsageError(f"{flag} {path}: folder {parent} does not exist (create it first)")

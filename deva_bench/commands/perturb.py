@@ -47,7 +47,7 @@ def write_contact_sheet(args, axes, levels, protocols) -> None:
     from deva_bench.runner.schedule import parse_tasks
 
     proto = protocols[0]
-    tasks = parse_tasks(args.tasks, proto.n_tasks, proto.name)
+    tasks = parse_tasks(args.tasks, proto.n_tasks, proto.name, names=proto.tasks)
     seeds = parse_seeds(args.seeds) or proto.seeds
     path = contact_sheet(proto.name, tasks[0], axes, levels, args.contact_sheet, seed=seeds[0],
                          wrapper=WRAPPERS[bool(args.wrist_cameras)])

@@ -1,7 +1,7 @@
-"""``deva-bench policies``: list the declared policies."""
-from deva_bench.policy.registry import load_declarations
+"""``deva-bench policies``: list the declared policies, and the files that are not usable."""
+from deva_bench.policy.registry import scan_declarations
 
-HELP = "list the policies declared in policies/*.yaml"
+HELP = "list the policies declared in policies/*.yaml (and $DEVA_EXTRA_POLICIES)"
 
 
 def add_arguments(p):
@@ -9,6 +9,10 @@ def add_arguments(p):
 
 
 def main(args) -> int:
-    for name, d in sorted(load_declarations().items()):
-        print(f"{name:16s} {d.adapter:50s} {d.description}")
+    decls, invalid = scan_declarations()
+    for name, d in sorted(decls.items()):
+        target = d.adapter or "experts: " + ", ".join(f"{s}->{n}" for s, n in sorted(d.experts.items()))
+        print(f"{name:20s} {target:50s} {d.description}")
+    for name, bad in sorted(invalid.items()):
+        print(f"{name:20s} {'INVALID (' + bad.source + ')':50s} {bad.reason}")
     return 0

@@ -14,7 +14,8 @@ def add_run_arguments(p, suite_required: bool = False) -> None:
                    help="suite or group, e.g. libero, libero_spatial, libero_long")
     p.add_argument("--policy", help="policy name (see `deva-bench policies`)")
     p.add_argument("--policy-arg", action="append", metavar="KEY=VALUE", help="override a policy argument")
-    p.add_argument("--tasks", default=None, help="'all' (default) or indices: 0,3 or 0-4")
+    p.add_argument("--tasks", default=None,
+                   help="'all' (default), indices (0,3 or 0-4) or task names (lift_pot; drawer-close-v3,...)")
     p.add_argument("--rollouts", type=int, default=None, help="episodes per task and seed (default: protocol, 50)")
     p.add_argument("--seeds", default=None, help="comma-separated seeds (default: protocol, 0,1,2)")
     p.add_argument("--max-steps", type=int, default=None, help="override the suite's step cap (recorded)")
@@ -45,22 +46,23 @@ def parse_seeds(text: str | None):
 
 def config_from_args(args, **overrides):
     """Build a RunConfig from parsed flags (no argv reading anywhere else)."""
-    import os
-
     from deva_bench.policy.registry import parse_policy_args
     from deva_bench.runner.run import RunConfig
     from deva_bench.runner.schedule import parse_shard
 
     if not args.suite or not args.policy:
         raise UsageError("give SUITE and --policy NAME (or --resume RUN)")
-    if getattr(args, "sim_python", None):
-        if not os.access(args.sim_python, os.X_OK):
-            raise UsageError(f"--sim-python {args.sim_python}: not an executable interpreter")
-        os.environ["DEVA_SIM_PYTHON"] = args.sim_python  # read by deva_bench.envs.subprocess.factory
     return RunConfig(suite=args.suite, policy=args.policy, policy_args=parse_policy_args(args.policy_arg),
                      tasks=args.tasks, rollouts=args.rollouts, seeds=parse_seeds(args.seeds),
                      max_steps=args.max_steps, shard=parse_shard(args.shard),
-                     fast_render=bool(getattr(args, "fast_render", False)), **overrides)
+                     fast_render=bool(getattr(args, "fast_render", False)),
+                     sim_python=_abspath(getattr(args, "sim_python", None)), **overrides)
+
+
+def _abspath(path):
+    import os
+
+    return os.path.abspath(os.path.expanduser(path)) if path else None
 
 
 def finish(run_dir, args) -> int:
@@ -91,6 +93,8 @@ def main(args) -> int:
     if args.resume:
         if args.suite or args.policy:
             raise UsageError("--resume RUN takes the suite and policy from the run's manifest; drop SUITE/--policy")
+        if getattr(args, "sim_python", None):
+            raise UsageError("--resume RUN uses the --sim-python stored in the run's manifest; drop --sim-python")
         run_dir = run_evaluation(resume=args.resume, retry_errors=args.retry_errors, progress=not args.no_progress,
                                  recorder_factory=rec, execution=exe)
     else:

@@ -32,6 +32,8 @@ class ChunkExecutor:
     before replanning (None: the whole chunk)."""
 
     def __init__(self, policy: Policy, execute: int | None = None):
+        if execute is not None and (isinstance(execute, bool) or not isinstance(execute, int) or execute < 1):
+            raise ValueError(f"execute must be an integer >= 1 or None (the whole chunk), got {execute!r}")
         self.policy = policy
         self.execute = execute
         self._queues: dict[int, deque[np.ndarray]] = {}
@@ -39,6 +41,10 @@ class ChunkExecutor:
     def reset(self, slot: int, episode: EpisodeInfo) -> None:
         self._queues[slot] = deque()
         self.policy.reset(slot, episode)
+
+    def needs_query(self, slot: int) -> bool:
+        """True when ``slot``'s next action needs a policy call (its chunk is used up)."""
+        return not self._queues.get(slot)
 
     def next_actions(self, slots: Sequence[int], observations: Sequence[Mapping[str, Any]]) -> list[np.ndarray]:
         """One action per slot; the policy is called once, for the slots that need a new chunk."""

@@ -1,10 +1,17 @@
 """Policies declared as data: one ``policies/<name>.yaml`` per policy.
 
-Keys: ``name``, ``adapter`` ("module:Class"), ``args`` (constructor keyword arguments),
-``chunk: {execute: k}`` (actions run per chunk before replanning), ``description``.
+Keys: ``name``, ``adapter`` ("module:Class", a :class:`~deva_bench.policy.base.Policy` subclass),
+``args`` (constructor keyword arguments), ``chunk: {execute: k}`` (actions run per chunk before
+replanning, k >= 1 or null for the whole chunk), ``takes_action_dim`` (the suite's action size is
+passed as ``action_dim``), ``description``. Instead of ``adapter``, a file may give ``experts``
+(simulator -> policy name): the policy then stands for the suite's own expert (``scripted``).
+
+A file that is not a valid declaration never breaks other commands: it is listed by
+``deva-bench policies`` with the reason, and only using that policy is an error.
 """
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,7 +21,9 @@ import yaml
 
 from deva_bench.errors import UsageError, suggest
 from deva_bench.paths import policies_dir
-from deva_bench.registry import load_ref
+from deva_bench.registry import load_class
+
+KEYS = ("name", "adapter", "experts", "args", "chunk", "takes_action_dim", "description")
 
 
 @dataclass(frozen=True)
@@ -26,6 +35,16 @@ class PolicyDecl:
     description: str = ""
     source: str = ""
     raw: dict[str, Any] = field(default_factory=dict)
+    experts: dict[str, str] = field(default_factory=dict)  # simulator -> policy name (no adapter then)
+
+
+@dataclass(frozen=True)
+class InvalidDecl:
+    """A policy file that cannot be used, and why (shown by ``deva-bench policies``)."""
+
+    name: str
+    source: str
+    reason: str
 
 
 def extra_policy_dirs() -> list[Path]:
@@ -33,54 +52,165 @@ def extra_policy_dirs() -> list[Path]:
     return [Path(p) for p in os.environ.get("DEVA_EXTRA_POLICIES", "").split(os.pathsep) if p]
 
 
-def load_declarations(directory: Path | None = None) -> dict[str, PolicyDecl]:
-    """All policy declarations in ``directory`` (default: ``policies/`` + ``$DEVA_EXTRA_POLICIES``)."""
-    out: dict[str, PolicyDecl] = {}
+def check_finite(value: Any, where: str) -> None:
+    """UsageError if ``value`` (or anything nested in it) is a NaN or infinite number."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise UsageError(f"{where}: {value} is not a finite number")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            check_finite(v, f"{where}.{k}")
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            check_finite(v, f"{where}[{i}]")
+
+
+def _execute(chunk: Any) -> int | None:
+    if chunk is None:
+        return None
+    if not isinstance(chunk, dict):
+        raise ValueError(f"'chunk' must be a mapping like {{execute: 1}}, got {chunk!r}")
+    unknown = sorted(set(chunk) - {"execute"})
+    if unknown:
+        raise ValueError(f"unknown chunk key {unknown[0]!r} (only 'execute')")
+    k = chunk.get("execute")
+    if k is not None and (isinstance(k, bool) or not isinstance(k, int) or k < 1):
+        raise ValueError(f"chunk.execute must be an integer >= 1 or null (the whole chunk), got {k!r}")
+    return k
+
+
+def parse_declaration(doc: Any, default_name: str, source: str) -> PolicyDecl:
+    """One declaration from a parsed YAML document; ValueError says what is wrong."""
+    if not isinstance(doc, dict) or ("adapter" not in doc and "experts" not in doc):
+        raise ValueError("a policy file needs at least 'adapter: module:Class'")
+    unknown = sorted(str(k) for k in set(doc) - set(KEYS))
+    if unknown:
+        raise ValueError(f"unknown key {unknown[0]!r}.{suggest(unknown[0], KEYS)} Valid: {', '.join(KEYS)}")
+    name = doc.get("name", default_name)
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"'name' must be a non-empty string, got {name!r}")
+    adapter, experts = doc.get("adapter"), doc.get("experts")
+    if (adapter is None) == (experts is None):
+        raise ValueError("give either 'adapter' or 'experts', not both")
+    if adapter is not None and (not isinstance(adapter, str) or ":" not in adapter):
+        raise ValueError(f"'adapter' must be 'module:Class', got {adapter!r}")
+    if experts is not None and (not isinstance(experts, dict) or not experts
+                                or not all(isinstance(v, str) for v in experts.values())):
+        raise ValueError(f"'experts' must map simulator -> policy name, got {experts!r}")
+    args = doc.get("args")
+    if args is not None and not isinstance(args, dict):
+        raise ValueError(f"'args' must be a mapping of constructor arguments, got {type(args).__name__}")
+    args = {str(k): v for k, v in (args or {}).items()}
+    try:
+        check_finite(args, "args")
+    except UsageError as e:
+        raise ValueError(str(e)) from None
+    if not isinstance(doc.get("takes_action_dim", False), bool):
+        raise ValueError("'takes_action_dim' must be true or false")
+    return PolicyDecl(name=name, adapter=adapter or "", args=args, execute=_execute(doc.get("chunk")),
+                      description=str(doc.get("description", "")), source=source, raw=doc,
+                      experts={str(k): v for k, v in (experts or {}).items()})
+
+
+def scan_declarations(directory: Path | None = None) -> tuple[dict[str, PolicyDecl], dict[str, InvalidDecl]]:
+    """(valid declarations, invalid ones) in ``directory`` (default: ``policies/`` + ``$DEVA_EXTRA_POLICIES``).
+
+    A file that cannot be read or parsed, or that declares a name already declared, is invalid;
+    both files of a duplicated name are then unusable under that name.
+    """
+    valid: dict[str, PolicyDecl] = {}
+    invalid: dict[str, InvalidDecl] = {}
     dirs = [Path(directory)] if directory else [policies_dir(), *extra_policy_dirs()]
+    for d in dirs:
+        if not d.is_dir():
+            invalid[str(d)] = InvalidDecl(str(d), str(d), "policy folder does not exist (DEVA_EXTRA_POLICIES)")
+    shipped = policies_dir() if directory is None else None
     for path in [f for d in dirs for f in sorted(d.glob("*.yaml"))]:
+        source = path.name if path.parent == shipped else str(path)
         try:
-            doc = yaml.safe_load(path.read_text()) or {}
+            doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError) as e:
+            invalid.setdefault(path.stem, InvalidDecl(path.stem, source, f"cannot read: {e}"))
+            continue
         except yaml.YAMLError as e:
-            raise UsageError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
-        if not isinstance(doc, dict) or "adapter" not in doc:
-            raise UsageError(f"{path}: a policy file needs at least 'adapter: module:Class'")
-        name = str(doc.get("name", path.stem))
-        if name in out:
-            raise UsageError(f"{path}: policy {name!r} is already declared in {out[name].source}")
-        chunk = doc.get("chunk") or {}
-        out[name] = PolicyDecl(name=name, adapter=str(doc["adapter"]), args=dict(doc.get("args") or {}),
-                               execute=chunk.get("execute"), description=str(doc.get("description", "")),
-                               source=path.name if path.parent == policies_dir() else str(path), raw=doc)
-    return out
+            invalid.setdefault(path.stem, InvalidDecl(path.stem, source, f"not valid YAML ({str(e).splitlines()[0]})"))
+            continue
+        name = doc.get("name", path.stem) if isinstance(doc, dict) else path.stem
+        name = name if isinstance(name, str) and name else path.stem
+        if name in valid or name in invalid:
+            first = valid.pop(name, None) or invalid[name]
+            invalid[name] = InvalidDecl(name, source, f"policy {name!r} is already declared in {first.source}")
+            continue
+        try:
+            valid[name] = parse_declaration(doc, path.stem, source)
+        except ValueError as e:
+            invalid[name] = InvalidDecl(name, source, str(e))
+    return valid, invalid
+
+
+def load_declarations(directory: Path | None = None) -> dict[str, PolicyDecl]:
+    """The valid policy declarations (see :func:`scan_declarations`)."""
+    return scan_declarations(directory)[0]
 
 
 def get_declaration(name: str) -> PolicyDecl:
-    decls = load_declarations()
+    """The declaration of ``name``; UsageError for an unknown name or an invalid file."""
+    decls, invalid = scan_declarations()
+    if name in invalid:
+        bad = invalid[name]
+        raise UsageError(f"policy {name!r} ({bad.source}) is not usable: {bad.reason}")
     if name not in decls:
         raise UsageError(f"unknown policy {name!r}.{suggest(name, decls)} Valid: {', '.join(sorted(decls))}")
     return decls[name]
 
 
 def parse_policy_args(pairs: list[str] | None) -> dict[str, Any]:
-    """``["url=ws://x", "k=3"]`` → ``{"url": "ws://x", "k": 3}`` (values parsed as YAML scalars)."""
+    """``["url=ws://x", "k=3"]`` → ``{"url": "ws://x", "k": 3}`` (values parsed as YAML; numbers finite)."""
     out: dict[str, Any] = {}
     for pair in pairs or []:
-        if "=" not in pair:
+        k, sep, v = pair.partition("=")
+        if not sep or not k.strip():
             raise UsageError(f"bad --policy-arg {pair!r}: expected KEY=VALUE")
-        k, _, v = pair.partition("=")
-        out[k.strip()] = yaml.safe_load(v) if v else ""
+        try:
+            value = yaml.safe_load(v) if v else ""
+        except yaml.YAMLError as e:
+            raise UsageError(f"bad --policy-arg {pair!r}: not a YAML value ({str(e).splitlines()[0]})") from None
+        check_finite(value, f"--policy-arg {k.strip()}")
+        out[k.strip()] = value
     return out
 
 
-def make_policy(name: str, overrides: dict[str, Any] | None = None, action_dim: int | None = None):
-    """Instantiate a declared policy; returns ``(policy, declaration, args used)``."""
-    decl = get_declaration(name)
+def resolve_expert(decl: PolicyDecl, simulator: str | None) -> PolicyDecl:
+    """For an ``experts`` declaration (``scripted``): the declaration of the suite's own expert."""
+    if not decl.experts:
+        return decl
+    have = ", ".join(f"{sim}: {n}" for sim, n in sorted(decl.experts.items()))
+    if simulator is None:
+        raise UsageError(f"policy {decl.name!r} is the suite's own expert; run it on a suite or name one ({have})")
+    if simulator not in decl.experts:
+        raise UsageError(f"{simulator} suites have no scripted expert for policy {decl.name!r} (experts: {have})")
+    target = get_declaration(decl.experts[simulator])
+    if target.experts:
+        raise UsageError(f"policy {decl.name!r}: expert {target.name!r} must name an adapter, not more experts")
+    return target
+
+
+def make_policy(name: str, overrides: dict[str, Any] | None = None, action_dim: int | None = None,
+                simulator: str | None = None):
+    """Instantiate a declared policy; returns ``(policy, declaration, args used)``.
+
+    ``simulator`` (the suite's) picks the expert of an ``experts`` declaration. The adapter is
+    instantiated only if it is a :class:`Policy` subclass.
+    """
+    from deva_bench.policy.base import Policy
+
+    decl = resolve_expert(get_declaration(name), simulator)
     args = {**decl.args, **(overrides or {})}
+    check_finite(args, f"policy {name!r} args")
     if action_dim is not None and "action_dim" not in args and decl.raw.get("takes_action_dim"):
         args["action_dim"] = action_dim
-    cls = load_ref(decl.adapter)
+    cls = load_class(decl.adapter, Policy, what=f"policy {name!r} adapter")
     try:
         policy = cls(**args)
-    except TypeError as e:
+    except (TypeError, ValueError) as e:
         raise UsageError(f"policy {name!r}: bad arguments {sorted(args)}: {e}") from None
     return policy, decl, args

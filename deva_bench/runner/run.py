@@ -101,7 +101,7 @@ def plan_run(cfg: RunConfig) -> Plan:
         raise UsageError("--max-steps must be >= 1")
     keys: list[EpisodeKey] = []
     for p in protocols:
-        tasks = parse_tasks(cfg.tasks, p.n_tasks, p.name)
+        tasks = parse_tasks(cfg.tasks, p.n_tasks, p.name, names=p.tasks)
         if cfg.rollouts is not None and p.init_state == "episode":
             n_init = int(p.options.get("init_states_per_task", p.rollouts_per_task))
             if cfg.rollouts > n_init:
@@ -110,7 +110,8 @@ def plan_run(cfg: RunConfig) -> Plan:
     if cfg.shard:
         keys = shard(keys, *cfg.shard)
     action_dims = {p.action_dim for p in protocols}
-    policy, decl, args = make_policy(cfg.policy, cfg.policy_args, action_dim=protocols[0].action_dim)
+    policy, decl, args = make_policy(cfg.policy, cfg.policy_args, action_dim=protocols[0].action_dim,
+                                     simulator=protocols[0].simulator)
     for p in protocols:
         check_policy_against_suite(policy.spec, p, cfg.policy)
     if len(action_dims) > 1:

@@ -1,10 +1,11 @@
 """Expand a protocol into a deterministic, ordered list of episode keys; slice it into shards."""
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Sequence
 
-from deva_bench.errors import UsageError
+from deva_bench.errors import UsageError, suggest
 from deva_bench.protocol import SuiteProtocol
 from deva_bench.types import EpisodeKey
 
@@ -23,20 +24,36 @@ class Selection:
                 "seeds": list(self.seeds) if self.seeds is not None else None, "variants": list(self.variants)}
 
 
-def parse_tasks(text: str | None, n_tasks: int, suite: str) -> tuple[int, ...] | None:
-    """``"all"``/None → None (all); ``"0,3"`` or ``"0-4"`` → indices, range-checked."""
-    if text is None or text == "all":
+def parse_tasks(text: str | None, n_tasks: int, suite: str, names: Sequence[str] = ()) -> tuple[int, ...] | None:
+    """``"all"``/None → None (all); ``"0,3"``, ``"0-4"`` or task names (``names``: the suite's tasks in
+    order, e.g. ``lift_pot`` or ``drawer-close-v3,button-press-topdown-v3``) → indices, checked.
+
+    A part that is exactly a task name is that task; else ``a-b`` is a range and digits an index.
+    An unknown name is a UsageError with the closest task names.
+    """
+    if text is None or text.strip() == "all":
         return None
+    index = {n: i for i, n in enumerate(names)}
     out: list[int] = []
-    try:
-        for part in text.split(","):
-            if "-" in part:
-                a, b = part.split("-", 1)
-                out.extend(range(int(a), int(b) + 1))
-            elif part.strip():
-                out.append(int(part))
-    except ValueError:
-        raise UsageError(f"bad --tasks {text!r}: expected 'all' or indices like 0,3 or 0-4") from None
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            continue
+        if part in index:
+            out.append(index[part])
+        elif re.fullmatch(r"\d+\s*-\s*\d+", part):
+            a, b = (int(x) for x in part.split("-"))
+            if a > b:
+                raise UsageError(f"bad --tasks range {part!r}: start is after end")
+            out.extend(range(a, b + 1))
+        elif part.isdigit():
+            out.append(int(part))
+        elif names:
+            raise UsageError(f"unknown task {part!r} in {suite}.{suggest(part, names)} "
+                             f"Give indices 0..{n_tasks - 1} or task names (`deva-bench suites`)")
+        else:
+            raise UsageError(f"bad --tasks {text!r}: expected 'all', indices like 0,3 or 0-4, or task names")
+    if not out:
+        raise UsageError(f"bad --tasks {text!r}: no task given")
     bad = [t for t in out if not 0 <= t < n_tasks]
     if bad:
         raise UsageError(f"task index {bad[0]} out of range for {suite}: valid 0..{n_tasks - 1}")

@@ -24,6 +24,7 @@ import yaml
 from deva_bench.errors import UsageError, suggest
 
 ORDERS = ("ladder", "max")
+RUBRIC_KEYS = ("rubric", "task", "order", "description", "stages")
 
 
 @dataclass(frozen=True)
@@ -126,7 +127,7 @@ def _parse_stage(raw: Any, index: int, source: str, known: frozenset[str] | None
         raise UsageError(f"{where}: stage {name!r} needs a numeric 'credit' in [0, 1], got {credit!r}")
     if not 0.0 <= float(credit) <= 1.0:
         raise UsageError(f"{where}: stage {name!r} has credit {credit} outside [0, 1]")
-    unknown = sorted(set(raw) - {"name", "credit", "when", "any_of", "description", "__line__"})
+    unknown = sorted(str(k) for k in set(raw) - {"name", "credit", "when", "any_of", "description", "__line__"})
     if unknown:
         raise UsageError(f"{where}: stage {name!r} has unknown key(s) {unknown}; "
                          "valid: name, credit, when, any_of, description")
@@ -146,6 +147,9 @@ def parse_rubric(doc: Mapping[str, Any], source: str = "<rubric>",
     known = frozenset(known_predicates) if known_predicates is not None else None
     if not isinstance(doc, Mapping) or not isinstance(doc.get("stages"), list) or not doc["stages"]:
         raise UsageError(f"{source}: a rubric needs a non-empty 'stages' list")
+    unknown = sorted(str(k) for k in set(doc) - {*RUBRIC_KEYS, "__line__"})
+    if unknown:
+        raise UsageError(f"{source}: unknown rubric key(s) {unknown}; valid: {', '.join(RUBRIC_KEYS)}")
     order = str(doc.get("order", "ladder"))
     if order not in ORDERS:
         raise UsageError(f"{source}:{doc.get('__line__', 1)}: unknown order {order!r}; valid: {', '.join(ORDERS)}")
@@ -168,7 +172,9 @@ def load_rubric(path: str | Path, known_predicates: Iterable[str] | None = None)
     if not path.is_file():
         raise UsageError(f"no rubric file {path}")
     try:
-        doc = yaml.load(path.read_text(), Loader=_LineLoader)  # noqa: S506 - a SafeLoader subclass
+        doc = yaml.load(path.read_text(encoding="utf-8"), Loader=_LineLoader)  # noqa: S506 - a SafeLoader subclass
+    except UnicodeDecodeError as e:
+        raise UsageError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
     except yaml.YAMLError as e:
         raise UsageError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
     return parse_rubric(doc or {}, source=str(path), known_predicates=known_predicates)

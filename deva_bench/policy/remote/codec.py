@@ -5,16 +5,20 @@ b"dtype": <numpy dtype.str, e.g. "<f4" or "|u1">, b"shape": [dims]}``; a numpy s
 ``{b"__npgeneric__": True, b"data": <python value>, b"dtype": <dtype.str>}``. Decoding never
 runs pickle and refuses object, void (structured) and other non-plain dtypes, shapes that do
 not match the byte count, and frames that are not msgpack: each as a :class:`FrameError`.
+With :class:`FrameLimits` (the server), a frame is also refused when it breaks a limit: msgpack
+checks each string/bin/array/map length against its header before allocating it, and the
+decoder counts the entries of all maps and arrays, so no frame can make many small objects.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
 from deva_bench.policy.remote.deps import require_remote_deps
-from deva_bench.policy.remote.errors import FrameError
+from deva_bench.policy.remote.errors import FrameError, FrameTooBig
 
 require_remote_deps()
 import msgpack  # noqa: E402
@@ -64,6 +68,29 @@ def _dtype(value: Any) -> np.dtype:
     return dt
 
 
+@dataclass(frozen=True)
+class FrameLimits:
+    """The most one decoded frame may hold (see :meth:`for_spec`)."""
+
+    max_bytes: int = 32 * 2**20       # the frame itself (the websocket layer refuses larger ones)
+    max_bin_len: int = 32 * 2**20     # one array's bytes
+    max_str_len: int = 2**16          # keys, dtype strings, instructions
+    max_array_len: int = 1024         # shapes (<= MAX_NDIM), short lists
+    max_map_len: int = 256            # keys of one map
+    max_items: int = 2**16            # entries of all maps and arrays of the frame together
+
+    @classmethod
+    def for_spec(cls, spec: Any, max_bytes: int, wire_keys: int = 0) -> "FrameLimits":
+        """Limits for observations of a policy ``spec`` (a PolicySpec): arrays up to the frame size;
+        maps large enough for the spec's cameras and ``wire_keys`` mapped keys; lists for the state."""
+        return cls(max_bytes=int(max_bytes), max_bin_len=int(max_bytes),
+                   max_array_len=max(1024, int(spec.state_dim or 0)),
+                   max_map_len=256 + len(spec.cameras) + int(wire_keys))
+
+    def to_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+
 def _decode_hook(obj: dict) -> Any:
     if b"__ndarray__" in obj or "__ndarray__" in obj:
         dt = _dtype(_field(obj, "dtype"))
@@ -86,13 +113,47 @@ def _decode_hook(obj: dict) -> Any:
     return obj
 
 
-def unpackb(data: bytes) -> Any:
-    """Decode one frame; raises :class:`FrameError` on anything that is not valid msgpack-numpy."""
+def _no_ext(code: int, data: bytes) -> Any:
+    raise FrameError(f"malformed frame: msgpack extension type {code} is not part of the protocol")
+
+
+def _limited(limits: FrameLimits) -> dict[str, Any]:
+    """unpackb arguments enforcing ``limits``: msgpack's length limits, plus hooks counting entries."""
+    seen = [0]
+
+    def count(n: int) -> None:
+        seen[0] += n
+        if seen[0] > limits.max_items:
+            raise FrameTooBig(f"frame refused: more than {limits.max_items} map/array entries")
+
+    def on_map(obj: dict) -> Any:
+        count(len(obj) + 1)
+        return _decode_hook(obj)
+
+    def on_list(obj: list) -> list:
+        count(len(obj) + 1)
+        return obj
+
+    return {"object_hook": on_map, "list_hook": on_list, "ext_hook": _no_ext, "max_ext_len": 0,
+            "max_bin_len": limits.max_bin_len, "max_str_len": limits.max_str_len,
+            "max_array_len": limits.max_array_len, "max_map_len": limits.max_map_len}
+
+
+def unpackb(data: bytes, limits: FrameLimits | None = None) -> Any:
+    """Decode one frame; raises :class:`FrameError` on anything that is not valid msgpack-numpy
+    or, with ``limits``, that breaks one of them."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise FrameError(f"expected a binary msgpack frame, got {type(data).__name__}")
+    if limits is not None and len(data) > limits.max_bytes:
+        raise FrameTooBig(f"message of {len(data)} bytes exceeds this server's limit of {limits.max_bytes}")
+    kwargs = _limited(limits) if limits is not None else {"object_hook": _decode_hook}
     try:
-        return msgpack.unpackb(data, object_hook=_decode_hook, raw=False, strict_map_key=False)
+        return msgpack.unpackb(data, raw=False, strict_map_key=False, **kwargs)
     except FrameError:
         raise
-    except (msgpack.UnpackException, ValueError, TypeError, OverflowError) as e:
+    except ValueError as e:
+        if "exceeds max_" in str(e):
+            raise FrameTooBig(f"frame refused: {e}") from None
+        raise FrameError(f"malformed frame: not msgpack ({type(e).__name__}: {e})") from None
+    except (msgpack.UnpackException, TypeError, OverflowError) as e:
         raise FrameError(f"malformed frame: not msgpack ({type(e).__name__}: {e})") from None

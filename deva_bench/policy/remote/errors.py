@@ -9,3 +9,7 @@ class RemotePolicyError(DevaError):
 
 class FrameError(RemotePolicyError):
     """A websocket frame that is not a valid msgpack-numpy message (or breaks a limit)."""
+
+
+class FrameTooBig(FrameError):
+    """A frame over one of the server's limits (its size, a container's length, the number of entries)."""

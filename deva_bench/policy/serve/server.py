@@ -2,18 +2,24 @@
 
 Per connection: the server sends a metadata frame, then answers each observation frame with
 ``{"actions": (T, action_dim) float32, "server_timing": {...}}``. ``GET /healthz`` answers 200.
-Anything invalid (not msgpack, text frames, object/void dtypes, bad shapes, oversized frames, an
-observation that does not fit the policy's spec, NaN/inf or wrong-shape actions from the policy) is
-answered with one text frame saying what was wrong, then the connection is closed. Binds 127.0.0.1
-unless told otherwise; with an API key, the handshake needs ``Authorization: Api-Key KEY`` (what
-openpi-client sends) or ``Bearer KEY``.
+Every error is answered with one text frame saying what was wrong, then the connection is closed:
+a frame that is not msgpack, a text frame, object/void dtypes, bad shapes, an observation that does
+not fit the policy's spec (close code 1003); a frame over a limit (1009: its size, checked from the
+websocket header before it is read, or msgpack lengths and entry counts, see
+:class:`~deva_bench.policy.remote.codec.FrameLimits`); NaN/inf or wrong-shape actions from the
+policy, or any other server fault (1011). Frames are decoded in a worker thread, never on the event
+loop; a connection has one request in flight and at most one more frame buffered. Binds 127.0.0.1
+unless told otherwise; with an API key, the handshake (before any frame is read) needs
+``Authorization: Api-Key KEY`` (what openpi-client sends) or ``Bearer KEY``.
 """
 from __future__ import annotations
 
 import asyncio
 import hmac
+import logging
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from http import HTTPStatus
 from typing import Any, Callable
 
@@ -21,25 +27,46 @@ from deva_bench import __version__
 from deva_bench.policy.base import EpisodeInfo, Policy
 from deva_bench.policy.remote import codec
 from deva_bench.policy.remote.client import EPISODE_KEY
-from deva_bench.policy.remote.errors import FrameError, RemotePolicyError
+from deva_bench.policy.remote.errors import FrameError, FrameTooBig, RemotePolicyError
 from deva_bench.policy.remote.mapping import ObservationMapping
 from deva_bench.policy.serve.batcher import Batcher, PolicyFailure
-from deva_bench.policy.serve.validate import check_observation
+from deva_bench.policy.serve.validate import check_observation, check_wire_keys, episode_info
 
 PROTOCOL_VERSION = 1
 CLOSE_UNSUPPORTED_DATA, CLOSE_TOO_BIG, CLOSE_INTERNAL_ERROR = 1003, 1009, 1011
+ERROR_PREFIX = "deva-bench serve: "
+MAX_QUEUED_FRAMES = 1  # per connection, beyond the one being answered (then TCP backpressure)
+DECODE_THREADS = 2
+log = logging.getLogger(__name__)
 
 
-def _episode_info(value: Any) -> EpisodeInfo:
-    if not isinstance(value, dict):
-        raise FrameError(f"bad {EPISODE_KEY!r}: expected a map")
-    try:
-        return EpisodeInfo(suite=str(value["suite"]), task=int(value["task"]), task_name=str(value.get("task_name", "")),
-                           instruction=str(value.get("instruction", "")), seed=int(value["seed"]),
-                           episode=int(value["episode"]), variant=str(value.get("variant", "")),
-                           extra=dict(value.get("extra") or {}))
-    except (KeyError, TypeError, ValueError) as e:
-        raise FrameError(f"bad {EPISODE_KEY!r}: {type(e).__name__}: {e}") from None
+def _connection_class():
+    """websockets' server connection whose protocol, when it fails a connection itself (a frame
+    over ``max_size``, seen from its header; invalid UTF-8; bad framing), first sends the reason
+    as a text frame, like every other rejection."""
+    from websockets.asyncio.server import ServerConnection
+    from websockets.frames import CloseCode
+    from websockets.protocol import OPEN
+    from websockets.server import ServerProtocol
+
+    quiet = (CloseCode.NORMAL_CLOSURE, CloseCode.GOING_AWAY, CloseCode.ABNORMAL_CLOSURE)
+
+    class TextFirstProtocol(ServerProtocol):
+        def fail(self, code, reason=""):
+            if self.state is OPEN and code not in quiet:
+                what = "message too big" if code == CloseCode.MESSAGE_TOO_BIG else "protocol error"
+                try:
+                    self.send_text(f"{ERROR_PREFIX}{what}: {reason or code}".encode())
+                except Exception:  # noqa: BLE001 - the close frame still goes out
+                    pass
+            super().fail(code, reason)
+
+    class Connection(ServerConnection):
+        def __init__(self, protocol, *args, **kwargs):
+            protocol.__class__ = TextFirstProtocol  # same state, one overridden method
+            super().__init__(protocol, *args, **kwargs)
+
+    return Connection
 
 
 class PolicyServer:
@@ -54,9 +81,11 @@ class PolicyServer:
         self.mapping = mapping or ObservationMapping()
         self.api_key = api_key or None
         self.max_message_bytes = int(max_message_bytes)
+        self.limits = codec.FrameLimits.for_spec(policy.spec, self.max_message_bytes, len(self.mapping.fields))
         self.batch_wait_ms, self.max_batch = float(batch_wait_ms), int(max_batch)
         self.name = name or type(policy).__name__
         self.batcher: Batcher | None = None
+        self._decoder: ThreadPoolExecutor | None = None
         self._free_slots: list[int] = []
         self._next_slot = 0
         self._stop: asyncio.Event | None = None
@@ -68,7 +97,7 @@ class PolicyServer:
         return {"policy": self.name, "action_dim": self.policy.spec.action_dim,
                 "deva_bench": {"version": __version__, "protocol": PROTOCOL_VERSION, "episode_key": EPISODE_KEY,
                                "spec": self.policy.spec.to_dict(), "mapping": self.mapping.to_dict(),
-                               "max_message_bytes": self.max_message_bytes}}
+                               "max_message_bytes": self.max_message_bytes, "limits": self.limits.to_dict()}}
 
     # -- HTTP side: health check and API key -------------------------------------------------
     def _process_request(self, connection, request):
@@ -91,14 +120,23 @@ class PolicyServer:
         return self._next_slot - 1
 
     def _parse(self, message: Any) -> tuple[dict, EpisodeInfo | None]:
+        """One frame -> (observation, episode or None); any fault is the frame's :class:`FrameError`
+        (runs in a decode thread)."""
+        try:
+            return self._parse_checked(message)
+        except FrameError:
+            raise
+        except Exception as e:  # noqa: BLE001 - something the checks did not foresee: still this frame's fault
+            raise FrameError(f"bad observation: {type(e).__name__}: {e}") from None
+
+    def _parse_checked(self, message: Any) -> tuple[dict, EpisodeInfo | None]:
         if isinstance(message, str):
             raise FrameError("expected a binary msgpack frame, got a text frame")
-        if len(message) > self.max_message_bytes:
-            raise FrameError(f"message of {len(message)} bytes exceeds this server's limit of {self.max_message_bytes}")
-        wire = codec.unpackb(message)
+        wire = codec.unpackb(message, self.limits)
         if not isinstance(wire, dict) or not all(isinstance(k, str) for k in wire):
             raise FrameError(f"bad observation: expected a map with string keys, got {type(wire).__name__}")
-        episode = _episode_info(wire.pop(EPISODE_KEY)) if EPISODE_KEY in wire else None
+        episode = episode_info(EPISODE_KEY, wire.pop(EPISODE_KEY)) if EPISODE_KEY in wire else None
+        check_wire_keys(wire, self.mapping)
         try:
             obs = self.mapping.decode(wire)
         except RemotePolicyError as e:
@@ -110,7 +148,7 @@ class PolicyServer:
         from websockets.exceptions import ConnectionClosed
 
         try:
-            await ws.send(f"deva-bench serve: {text}")
+            await ws.send(f"{ERROR_PREFIX}{text}")
             await ws.close(code, text[:120])
         except ConnectionClosed:
             pass
@@ -120,16 +158,18 @@ class PolicyServer:
 
         slot = self._take_slot()
         self.batcher.connected(slot)
+        loop = asyncio.get_running_loop()
         try:
             await ws.send(codec.packb(self.metadata()))
             prev_total = None
             async for message in ws:
                 t0 = time.perf_counter()
                 try:
-                    obs, episode = self._parse(message)
+                    obs, episode = await loop.run_in_executor(self._decoder, self._parse, message)
                 except FrameError as e:
-                    code = CLOSE_TOO_BIG if "exceeds" in str(e) else CLOSE_UNSUPPORTED_DATA
+                    code = CLOSE_TOO_BIG if isinstance(e, FrameTooBig) else CLOSE_UNSUPPORTED_DATA
                     return await self._reject(ws, str(e), code)
+                del message  # not kept while the policy runs
                 decode_ms = (time.perf_counter() - t0) * 1e3
                 try:
                     chunk, timing = await self.batcher.submit(slot, obs, episode)
@@ -143,6 +183,9 @@ class PolicyServer:
                 await ws.send(codec.packb({"actions": chunk, "server_timing": timing}))
         except ConnectionClosed:
             pass
+        except Exception as e:  # noqa: BLE001 - a server fault: answered like any error, others go on
+            log.exception("deva-bench serve: connection %d failed", slot)
+            await self._reject(ws, f"internal error: {type(e).__name__}: {e}", CLOSE_INTERNAL_ERROR)
         finally:
             self.batcher.disconnected(slot)
             self._free_slots.append(slot)
@@ -155,10 +198,12 @@ class PolicyServer:
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
         self.batcher = Batcher(self.policy, self.batch_wait_ms / 1e3, self.max_batch)
+        self._decoder = ThreadPoolExecutor(max_workers=DECODE_THREADS, thread_name_prefix="deva-decode")
         batch_task = asyncio.create_task(self.batcher.run())
         try:
             async with serve(self._handle, self.host, self.port, process_request=self._process_request,
-                             compression=None, max_size=2 * self.max_message_bytes, max_queue=4,
+                             compression=None, max_size=self.max_message_bytes, max_queue=MAX_QUEUED_FRAMES,
+                             create_connection=_connection_class(),
                              server_header=f"deva-bench/{__version__}") as server:
                 self.port = server.sockets[0].getsockname()[1]
                 if ready:
@@ -167,6 +212,7 @@ class PolicyServer:
         finally:
             batch_task.cancel()
             self.batcher.close()
+            self._decoder.shutdown(wait=False, cancel_futures=True)
 
     def start(self, timeout: float = 10.0) -> int:
         """Serve from a background thread; returns the bound port (use ``port=0`` for a free one)."""

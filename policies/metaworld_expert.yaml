@@ -1,0 +1,7 @@
+name: metaworld_expert
+description: Meta-World's shipped scripted expert for each task (metaworld.policies); reads obs["sim_obs"]. Meta-World suites only.
+adapter: "deva_bench.policy.scripted:ScriptedPolicy"
+takes_action_dim: true   # checked: must be 4 (Meta-World)
+args: {}
+chunk:
+  execute: 1

@@ -1,0 +1,220 @@
+"""Bad input found by trying it (issue 13, defects 10, 12, 13): each is one line on stderr and exit
+2 before anything runs or is written, never a traceback and never silently accepted. No simulator."""
+import sys
+
+import pytest
+
+from deva_bench.cli import main
+from deva_bench.errors import UsageError
+from deva_bench.policy.registry import get_declaration, make_policy, parse_policy_args, scan_declarations
+
+
+def one_line_error(argv, capsys, needle):
+    """Run the CLI in-process: exit 2, exactly one stderr line containing ``needle``; returns stdout."""
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert rc == 2, (rc, out, err)
+    assert len(lines) == 1 and lines[0].startswith("deva-bench: error: ") and needle in lines[0], err
+    return out
+
+
+@pytest.fixture
+def extra_policies(tmp_path, monkeypatch):
+    """A DEVA_EXTRA_POLICIES folder; returns ``write(name, text)``."""
+    d = tmp_path / "policies"
+    d.mkdir()
+    monkeypatch.setenv("DEVA_EXTRA_POLICIES", str(d))
+
+    def write(name, text):
+        (d / f"{name}.yaml").write_text(text)
+    return write
+
+
+# -- defect 10: a policy YAML may only instantiate a Policy subclass -------------------------------
+
+def test_adapter_that_is_not_a_policy_class_never_runs(extra_policies, tmp_path):
+    marker = tmp_path / "pwned"
+    extra_policies("evil", f'adapter: "os:system"\nargs: {{command: "touch {marker}"}}\n')
+    with pytest.raises(UsageError, match="is not a deva_bench.policy.base.Policy subclass"):
+        make_policy("evil")
+    assert not marker.exists()
+    extra_policies("evil2", 'adapter: "deva_bench.policy.base:EpisodeInfo"\n')  # a class, not a Policy
+    with pytest.raises(UsageError, match="not a deva_bench.policy.base.Policy subclass"):
+        make_policy("evil2")
+
+
+# -- defect 12: tracebacks -------------------------------------------------------------------------
+
+def test_missing_adapter_or_wrapper_module_is_one_line(extra_policies, tmp_path, monkeypatch):
+    from deva_bench.registry import load_ref
+
+    extra_policies("ghost", 'adapter: "deva_bench_no_such_module:P"\n')
+    with pytest.raises(UsageError, match="no module named 'deva_bench_no_such_module'"):
+        make_policy("ghost")
+    with pytest.raises(UsageError, match="env wrapper 'deva_bench.no_such:wrap': no module named"):
+        load_ref("deva_bench.no_such:wrap", "env wrapper")
+    (tmp_path / "needs_dep.py").write_text("import deva_bench_missing_dependency\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(UsageError, match="importing needs_dep failed"):
+        load_ref("needs_dep:wrap", "env wrapper")
+
+
+BAD_FILES = {
+    "args_list": ('adapter: "deva_bench.policy.baselines:ZeroPolicy"\nargs: [1, 2]\n', "'args' must be a mapping"),
+    "chunk_int": ('adapter: "deva_bench.policy.baselines:ZeroPolicy"\nchunk: 5\n', "'chunk' must be a mapping"),
+    "chunk_zero": ('adapter: "deva_bench.policy.baselines:ZeroPolicy"\nchunk: {execute: 0}\n', "integer >= 1"),
+    "chunk_neg": ('adapter: "deva_bench.policy.baselines:ZeroPolicy"\nchunk: {execute: -2}\n', "integer >= 1"),
+    "chunk_float": ('adapter: "deva_bench.policy.baselines:ZeroPolicy"\nchunk: {execute: 1.5}\n', "integer >= 1"),
+    "chunk_bool": ('adapter: "deva_bench.policy.baselines:ZeroPolicy"\nchunk: {execute: true}\n', "integer >= 1"),
+    "nan_arg": ('adapter: "deva_bench.policy.baselines:ZeroPolicy"\nargs: {gripper: .nan}\n', "not a finite"),
+    "no_adapter": ("description: x\n", "needs at least 'adapter"),
+    "typo_key": ('adapter: "deva_bench.policy.baselines:ZeroPolicy"\nchnk: {execute: 1}\n', "'chunk'"),
+    "broken_yaml": ('adapter: "x\n  : [', "not valid YAML"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_FILES))
+def test_bad_policy_file_fails_only_when_used(name, extra_policies, capsys):
+    text, reason = BAD_FILES[name]
+    extra_policies(name, text)
+    with pytest.raises(UsageError, match=reason):
+        get_declaration(name)
+    valid, invalid = scan_declarations()
+    assert name in invalid and reason in invalid[name].reason and "zero" in valid
+    make_policy("zero", action_dim=7)  # other policies still work
+    assert main(["suites"]) == 0
+    capsys.readouterr()
+    assert main(["policies"]) == 0
+    out = capsys.readouterr().out
+    line = next(x for x in out.splitlines() if x.startswith(name + " "))
+    assert "INVALID" in line and reason.strip("'") in line
+
+
+def test_bad_policy_file_in_run_is_one_line_and_writes_nothing(extra_policies, tmp_path, capsys):
+    extra_policies("badchunk", BAD_FILES["chunk_zero"][0])
+    out = tmp_path / "run"
+    one_line_error(["run", "yam", "--policy", "badchunk", "--out", str(out), "--no-progress"], capsys,
+                   "chunk.execute must be an integer >= 1")
+    assert not out.exists()
+
+
+def test_chunk_executor_refuses_execute_below_1():
+    from deva_bench.policy.baselines import ZeroPolicy
+    from deva_bench.policy.chunking import ChunkExecutor
+
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError):
+            ChunkExecutor(ZeroPolicy(), execute=bad)
+
+
+@pytest.mark.parametrize("pair, needle", [
+    ("mapping=[1, 2", "not a YAML value"),
+    ("x={a: 1", "not a YAML value"),
+    ("gripper=.nan", "not a finite number"),
+    ("gripper=.inf", "not a finite number"),
+    ("low=[0, -.inf]", "not a finite number"),
+    ("=3", "expected KEY=VALUE"),
+])
+def test_bad_policy_args_are_usage_errors(pair, needle, capsys, tmp_path):
+    with pytest.raises(UsageError, match=needle):
+        parse_policy_args([pair])
+    one_line_error(["run", "yam", "--policy", "zero", "--policy-arg", pair, "--out", str(tmp_path / "r")],
+                   capsys, needle)
+    assert not (tmp_path / "r").exists()
+
+
+def test_action_dim_not_a_number_is_one_line(capsys, tmp_path):
+    with pytest.raises(UsageError, match="policy 'zero': bad arguments"):
+        make_policy("zero", {"action_dim": "abc"})
+    one_line_error(["run", "yam", "--policy", "zero", "--policy-arg", "action_dim=abc",
+                    "--out", str(tmp_path / "r")], capsys, "bad arguments")
+
+
+def test_mixed_type_rubric_keys(tmp_path, capsys):
+    rubric = tmp_path / "r.yaml"
+    rubric.write_text("rubric: r\nstages:\n  - {name: a, credit: 1.0, when: [x], 1: oops, zz: 2}\n")
+    csv = tmp_path / "t.csv"
+    csv.write_text("stages\na\n")
+    one_line_error(["score", "--rubric", str(rubric), str(csv)], capsys, "unknown key(s) ['1', 'zz']")
+    rubric.write_text("rubric: r\n7: x\nstages:\n  - {name: a, credit: 1.0, when: [x]}\n")
+    one_line_error(["score", "--rubric", str(rubric), str(csv)], capsys, "unknown rubric key(s) ['7']")
+
+
+def test_non_utf8_csv_for_score(tmp_path, capsys):
+    csv = tmp_path / "t.csv"
+    csv.write_bytes(b"stages\nr\xe9ached\n")
+    one_line_error(["score", "--rubric", "lift_pot", str(csv)], capsys, "not UTF-8 text")
+
+
+def test_json_into_missing_folder_names_the_folder(tmp_path, capsys):
+    csv = tmp_path / "t.csv"
+    csv.write_text("stages\nboth_lifted\n")
+    target = tmp_path / "no" / "such" / "out.json"
+    out = one_line_error(["score", "--rubric", "lift_pot", str(csv), "--json", str(target)], capsys,
+                         f"folder {tmp_path / 'no' / 'such'} does not exist")
+    assert out == ""  # checked before anything is scored or printed
+    one_line_error(["bench", "--mode", "remote", "--json", str(target)], capsys, "does not exist")
+    assert main(["score", "--rubric", "lift_pot", str(csv), "--json", str(tmp_path / "ok.json")]) == 0
+    assert (tmp_path / "ok.json").is_file()
+
+
+# -- defect 13: accepted silently --------------------------------------------------------------------
+
+SUITE = """
+suites:
+  s:
+    simulator: yam
+    env_entry_point: "deva_bench.envs.yam.env:YamEnv"
+    tasks: [a, b]
+    max_steps: 10
+    action_dim: 2
+"""
+
+
+@pytest.mark.parametrize("field, value, needle", [
+    ("max_steps", "-5", "max_steps must be >= 1"),
+    ("max_steps", "0", "max_steps must be >= 1"),
+    ("max_steps", "5.5", "max_steps must be an integer"),
+    ("max_steps", "true", "max_steps must be an integer"),
+    ("settle_steps", "-1", "settle_steps must be >= 0"),
+    ("rollouts_per_task", "0", "rollouts_per_task must be >= 1"),
+    ("action_dim", "0", "action_dim must be >= 1"),
+    ("resolution", "[0, 128]", "resolution[0] must be >= 1"),
+    ("resolution", "[128]", "resolution must be a list of 2 integers"),
+    ("seeds", "[-1]", "seeds[0] must be >= 0"),
+    ("seeds", "[]", "seeds must be a list of one or more"),
+    ("seeds", "[1, 1]", "seeds lists a value twice"),
+    ("settle_action", "[0, .nan]", "settle_action[1] must be a finite number"),
+    ("settle_action", "[0, 0, 0]", "settle_action has 3 values, action_dim is 2"),
+    ("init_state", "sometimes", "init_state must be one of"),
+    ("init_states_per_task", "0", "init_states_per_task must be >= 1"),
+    ("tasks", "[]", "tasks must be a list of one or more"),
+    ("tasks", "[a, a]", "tasks lists 'a' twice"),
+    ("some_gain", ".inf", "some_gain must be a finite number"),
+])
+def test_suite_numbers_are_validated(field, value, needle, tmp_path, monkeypatch, capsys):
+    (tmp_path / "s.yaml").write_text(SUITE + f"    {field}: {value}\n")
+    monkeypatch.setenv("DEVA_SUITES_DIR", str(tmp_path))
+    one_line_error(["suites"], capsys, needle)
+
+
+def test_valid_suite_file_loads(tmp_path, monkeypatch, capsys):
+    (tmp_path / "s.yaml").write_text(SUITE)
+    monkeypatch.setenv("DEVA_SUITES_DIR", str(tmp_path))
+    assert main(["suites"]) == 0 and "tasks=2" in capsys.readouterr().out
+
+
+def test_missing_suites_dir_is_an_error(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("DEVA_SUITES_DIR", str(tmp_path / "nope"))
+    one_line_error(["suites"], capsys, f"DEVA_SUITES_DIR={tmp_path / 'nope'}: no such folder")
+
+
+def test_missing_extra_policies_dir_is_listed(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("DEVA_EXTRA_POLICIES", str(tmp_path / "nope"))
+    assert main(["policies"]) == 0
+    assert "policy folder does not exist" in capsys.readouterr().out
+
+
+if __name__ == "__main__":
+    sys.exit(pytest.main([__file__, "-q"]))
