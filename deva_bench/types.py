@@ -26,8 +26,16 @@ class EpisodeKey:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "EpisodeKey":
-        return cls(suite=d["suite"], task=int(d["task"]), seed=int(d["seed"]),
-                   episode=int(d["episode"]), variant=d.get("variant", "") or "")
+        """ValueError (naming the field) unless ``d`` holds a well-typed key."""
+        if not isinstance(d, dict):
+            raise ValueError(f"not an episode record (a JSON {type(d).__name__})")
+        suite, variant = d.get("suite"), d.get("variant", "") or ""
+        if not isinstance(suite, str) or not suite:
+            raise ValueError("not an episode record (no 'suite')")
+        if not isinstance(variant, str):
+            raise ValueError("bad 'variant': expected a string")
+        return cls(suite=suite, task=_int(d, "task"), seed=_int(d, "seed"), episode=_int(d, "episode"),
+                   variant=variant)
 
 
 @dataclass
@@ -60,6 +68,32 @@ class EpisodeResult:
 
     @classmethod
     def from_json_dict(cls, d: dict[str, Any]) -> "EpisodeResult":
-        return cls(key=EpisodeKey.from_dict(d), success=bool(d["success"]), steps=int(d["steps"]),
-                   wall_time_s=float(d["wall_time_s"]), init_state=d.get("init_state"),
-                   error=d.get("error"), score=d.get("score"), extra=d.get("extra") or {})
+        """ValueError (naming the field) unless ``d`` is a well-formed episode record."""
+        key = EpisodeKey.from_dict(d)
+        if not isinstance(d.get("success"), bool):
+            raise ValueError("bad 'success': expected true or false")
+        wall, score = d.get("wall_time_s"), d.get("score")
+        if not _is_number(wall):
+            raise ValueError("bad 'wall_time_s': expected a number")
+        if score is not None and not _is_number(score):
+            raise ValueError("bad 'score': expected a number")
+        init, error, extra = d.get("init_state"), d.get("error"), d.get("extra") or {}
+        if init is not None and (not isinstance(init, int) or isinstance(init, bool)):
+            raise ValueError("bad 'init_state': expected an integer")
+        if error is not None and not isinstance(error, str):
+            raise ValueError("bad 'error': expected a string")
+        if not isinstance(extra, dict):
+            raise ValueError("bad 'extra': expected an object")
+        return cls(key=key, success=d["success"], steps=_int(d, "steps"), wall_time_s=float(wall),
+                   init_state=init, error=error, score=score, extra=extra)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _int(d: dict[str, Any], name: str) -> int:
+    v = d.get(name)
+    if not isinstance(v, int) or isinstance(v, bool):
+        raise ValueError(f"bad {name!r}: expected an integer, got {v!r}"[:120])
+    return v

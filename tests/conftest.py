@@ -6,6 +6,10 @@ from pathlib import Path
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# the fault-injection wrappers of tests/faults*.py are registered for every test and CLI subprocess
+os.environ.setdefault("DEVA_EXTRA_WRAPPERS", ",".join(
+    ["faults:crash_odd_episodes", "faults_exec:sigkill_episode_1", "faults_exec:hang_episode_1",
+     "faults_exec:slow_steps"]))
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 

@@ -16,5 +16,5 @@ def main(args) -> int:
     out = merge_runs(args.runs, args.out)
     man = read_manifest(out)
     n = len(read_episodes(out))
-    print(f"merged {len(args.runs)} runs into {out}: {n}/{man['n_episodes']} episodes ({man['status']})")
+    print(f"merged {len(args.runs)} runs into {out}: {n}/{man.n_episodes} episodes ({man.status})")
     return 0

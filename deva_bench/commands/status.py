@@ -13,11 +13,15 @@ def main(args) -> int:
 
     from deva_bench.report.runs import resolve_run
     from deva_bench.scoring.live import status_lines
-    from deva_bench.store import read_episodes, read_manifest
-    from deva_bench.store.episodes import EPISODES_FILE
+    from deva_bench.store import read_manifest
+    from deva_bench.store.episodes import EPISODES_FILE, scan_episodes
 
     run = resolve_run(args.run)
+    manifest = read_manifest(run)
+    scan = scan_episodes(run)
     ep = run / EPISODES_FILE
     idle = time.time() - ep.stat().st_mtime if ep.exists() else None
-    print("\n".join(status_lines(read_manifest(run), read_episodes(run), idle)))
+    lines = status_lines(manifest.to_dict(), scan.results, idle)
+    lines += [f"  warning: {p}" for p in scan.problems()]
+    print("\n".join(lines))
     return 0

@@ -36,7 +36,7 @@ class Report:
 def build_report(run_dir: str | os.PathLike, compare: str | None = None) -> Report:
     """Read a run directory and build its tables (``compare``: reference spec, e.g. ``"paper"``)."""
     run_dir = Path(run_dir)
-    manifest = read_manifest(run_dir)
+    manifest = read_manifest(run_dir).to_dict()
     view = RunView.from_run(manifest, read_episodes(run_dir))
     refs = load_references(compare) if compare else []
     detail = [suites_table(view)] + [task_table(view, s) for s in view.suites]
@@ -64,6 +64,9 @@ def header_lines(rep: Report) -> list[str]:
         lines.append(f"- **step cap overridden** for {s}: {used} (protocol: {declared})")
     if m.get("synthetic"):
         lines.append("- **SYNTHETIC run** (made-up outcomes, for tests/docs)")
+    from deva_bench.report.runs import episode_problems
+
+    lines += [f"- **warning**: {p}" for p in episode_problems(rep.run_dir)]
     return lines + [""]
 
 

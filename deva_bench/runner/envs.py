@@ -6,7 +6,6 @@ from typing import Any, Callable, Sequence
 import gymnasium as gym
 
 from deva_bench.protocol import SuiteProtocol
-from deva_bench.registry import load_ref
 
 EnvWrapper = Callable[[gym.Env, SuiteProtocol], gym.Env]
 
@@ -14,11 +13,13 @@ EnvWrapper = Callable[[gym.Env, SuiteProtocol], gym.Env]
 def make_env(protocol: SuiteProtocol, task: int, env_kwargs: dict[str, Any] | None = None,
              wrappers: Sequence[str] = ()) -> gym.Env:
     """``gym.make("deva_bench/<suite>-v0", task=task, **env_kwargs)`` then each wrapper
-    (``"module:callable(env, protocol) -> env"``) in order."""
+    (a registered ``"module:callable(env, protocol) -> env"``, see runner/wrappers.py) in order."""
     from deva_bench.envs.registration import NAMESPACE, register_envs
+    from deva_bench.runner.wrappers import load_wrapper
 
+    fns = [load_wrapper(ref) for ref in wrappers]  # registered wrappers only, checked before the env is made
     register_envs()
     env = gym.make(f"{NAMESPACE}/{protocol.name}-v0", task=task, **(env_kwargs or {}))
-    for ref in wrappers:
-        env = load_ref(ref)(env, protocol)
+    for fn in fns:
+        env = fn(env, protocol)
     return env

@@ -12,6 +12,7 @@ import datetime as _dt
 import os
 import secrets
 import sys
+from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
@@ -24,7 +25,11 @@ from deva_bench.protocol import SuiteProtocol, resolve_suites
 from deva_bench.runner.executors import ExecConfig, Job, Sink, open_backend
 from deva_bench.runner.schedule import Selection, episode_keys, parse_tasks, shard
 from deva_bench.runner.specs import check_policy_against_suite
-from deva_bench.store import EpisodeStore, read_episodes, read_manifest, write_manifest
+from deva_bench.runner.wrappers import check_wrappers
+from deva_bench.store import EpisodeStore, Manifest, read_episodes, read_manifest, write_manifest
+from deva_bench.store.episodes import EPISODES_FILE
+from deva_bench.store.lock import RunLock
+from deva_bench.store.manifest import MANIFEST_FILE
 from deva_bench.store.manifest import environment, git_commit, package_versions
 from deva_bench.types import EpisodeKey, EpisodeResult
 
@@ -42,10 +47,11 @@ class RunConfig:
     variants: tuple[str, ...] = ("",)
     max_steps: int | None = None
     shard: tuple[int, int] | None = None
-    env_wrappers: tuple[str, ...] = ()  # "module:callable(env, protocol) -> env", applied in order
+    env_wrappers: tuple[str, ...] = ()  # registered wrapper refs (runner/wrappers.py), applied in order
     command: str = "run"
     extra: dict[str, Any] = field(default_factory=dict)  # recorded as-is (e.g. perturbation setup)
     fast_render: bool = False  # no shadows/reflections/multisampling: changes images, so part of the config
+    sim_python: str | None = None  # interpreter for the suite's envs (--sim-python); --resume uses it too
 
     def to_dict(self) -> dict[str, Any]:
         return {"suite": self.suite, "policy": self.policy, "policy_args": redact(self.policy_args),
@@ -53,10 +59,13 @@ class RunConfig:
                 "seeds": list(self.seeds) if self.seeds is not None else None,
                 "variants": list(self.variants), "max_steps": self.max_steps,
                 "shard": list(self.shard) if self.shard else None, "env_wrappers": list(self.env_wrappers),
-                "command": self.command, "extra": self.extra, "fast_render": self.fast_render}
+                "command": self.command, "extra": self.extra, "fast_render": self.fast_render,
+                "sim_python": self.sim_python}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "RunConfig":
+        """The config stored in a manifest; ValueError naming the first malformed field."""
+        _check_config_dict(d)
         args = {k: v for k, v in (d.get("policy_args") or {}).items() if v != "***"}  # secrets: from env on resume
         return cls(suite=d["suite"], policy=d["policy"], policy_args=args,
                    tasks=d.get("tasks"), rollouts=d.get("rollouts"),
@@ -64,7 +73,40 @@ class RunConfig:
                    variants=tuple(d.get("variants") or ("",)), max_steps=d.get("max_steps"),
                    shard=tuple(d["shard"]) if d.get("shard") else None,
                    env_wrappers=tuple(d.get("env_wrappers") or ()), command=d.get("command", "run"),
-                   extra=d.get("extra") or {}, fast_render=bool(d.get("fast_render", False)))
+                   extra=d.get("extra") or {}, fast_render=bool(d.get("fast_render", False)),
+                   sim_python=d.get("sim_python"))
+
+
+def _check_config_dict(d: Any) -> None:
+    def is_int(v):
+        return isinstance(v, int) and not isinstance(v, bool)
+
+    if not isinstance(d, dict):
+        raise ValueError(f"config is a {type(d).__name__}, not an object")
+    rules = {"suite": lambda v: isinstance(v, str) and v, "policy": lambda v: isinstance(v, str) and v,
+             "policy_args": lambda v: v is None or isinstance(v, dict),
+             "tasks": lambda v: v is None or isinstance(v, str),
+             "rollouts": lambda v: v is None or is_int(v), "max_steps": lambda v: v is None or is_int(v),
+             "seeds": lambda v: v is None or (isinstance(v, list) and all(map(is_int, v))),
+             "variants": lambda v: v is None or (isinstance(v, list) and all(isinstance(x, str) for x in v)),
+             "shard": lambda v: not v or (isinstance(v, list) and len(v) == 2 and all(map(is_int, v))),
+             "env_wrappers": lambda v: v is None or (isinstance(v, list) and all(isinstance(x, str) for x in v)),
+             "command": lambda v: v is None or isinstance(v, str), "extra": lambda v: v is None or isinstance(v, dict),
+             "fast_render": lambda v: v is None or isinstance(v, bool),
+             "sim_python": lambda v: v is None or isinstance(v, str)}
+    for name, ok in rules.items():
+        if (name in ("suite", "policy") or name in d) and not ok(d.get(name)):
+            raise ValueError(f"config field {name!r} is missing or malformed ({d.get(name)!r})"[:200])
+
+
+def stored_config(manifest: Manifest, run_dir: Path) -> RunConfig:
+    """The RunConfig a run was made with (for --resume and merge); UsageError if it has none."""
+    if manifest.config is None:
+        raise UsageError(f"{run_dir}: manifest.json has no run config (not made by `deva-bench run`)")
+    try:
+        return RunConfig.from_dict(manifest.config)
+    except ValueError as e:
+        raise UsageError(f"{run_dir}: bad manifest.json: {e}") from None
 
 
 @dataclass
@@ -91,10 +133,16 @@ def preflight(protocols: list[SuiteProtocol]) -> None:
             load_ref(ref)(p)
 
 
-def plan_run(cfg: RunConfig) -> Plan:
-    """Validate everything (suite, tasks, policy, spec) before anything is written."""
-    protocols = resolve_suites(cfg.suite)
-    preflight(protocols)
+def _use_sim_python(path: str | None) -> None:
+    """``--sim-python``: checked, then used for every env of this process (and its workers)."""
+    if path:
+        if not (os.path.isfile(path) and os.access(path, os.X_OK)):
+            raise UsageError(f"--sim-python {path}: not an executable interpreter")
+        os.environ["DEVA_SIM_PYTHON"] = path  # read by deva_bench.envs.subprocess.factory
+
+
+def expand_keys(cfg: RunConfig, protocols: list[SuiteProtocol]) -> list[EpisodeKey]:
+    """Every episode key of the unsharded run, in protocol order; ``run`` and ``merge`` both use it."""
     if cfg.rollouts is not None and cfg.rollouts < 1:
         raise UsageError("--rollouts must be >= 1")
     if cfg.max_steps is not None and cfg.max_steps < 1:
@@ -107,8 +155,18 @@ def plan_run(cfg: RunConfig) -> Plan:
             if cfg.rollouts > n_init:
                 raise UsageError(f"--rollouts {cfg.rollouts} exceeds the {n_init} init states per task of {p.name}")
         keys += episode_keys([p], Selection(tasks=tasks, rollouts=cfg.rollouts, seeds=cfg.seeds, variants=cfg.variants))
+    return keys
+
+
+def plan_run(cfg: RunConfig) -> Plan:
+    """Validate everything (suite, tasks, wrappers, --sim-python, policy, spec) before anything is written."""
+    _use_sim_python(cfg.sim_python)
+    protocols = resolve_suites(cfg.suite)
+    preflight(protocols)
+    keys = expand_keys(cfg, protocols)
     if cfg.shard:
         keys = shard(keys, *cfg.shard)
+    check_wrappers(cfg.env_wrappers)
     action_dims = {p.action_dim for p in protocols}
     policy, decl, args = make_policy(cfg.policy, cfg.policy_args, action_dim=protocols[0].action_dim,
                                      simulator=protocols[0].simulator)
@@ -191,22 +249,30 @@ def execution_record(plan: Plan, exe: ExecConfig, env_kwargs: dict) -> dict[str,
             else "one slot"}
 
 
-def build_manifest(plan: Plan, run_id: str, run_dir: Path) -> dict[str, Any]:
-    return {
-        "run_id": run_id, "run_dir": str(run_dir), "created": _dt.datetime.now().isoformat(timespec="seconds"),
-        "config": plan.config.to_dict(), "argv": sys.argv,
-        "suites": [{**p.to_dict(), "content_hash": p.content_hash()} for p in plan.protocols],
-        "policy": {"name": plan.config.policy, "declaration": plan.policy_decl.source,
-                   "adapter": plan.policy_decl.adapter, "args": redact(plan.policy_args),
-                   "execute_per_chunk": plan.policy_decl.execute, "identity": plan.policy.identity()},
-        "selection": {"tasks": plan.config.tasks, "rollouts": plan.config.rollouts,
-                      "seeds": list(plan.config.seeds) if plan.config.seeds else None,
-                      "variants": list(plan.config.variants), "shard": plan.config.shard},
-        "n_episodes": len(plan.keys), "versions": package_versions(), "git": git_commit(),
-        "environment": environment(), "assets": _assets_status(plan.protocols),
-        "execution": {},  # filled by run_evaluation (execution_record)
-        "env_protocol": {}, "status": "running",
-    }
+def build_manifest(plan: Plan, run_id: str, run_dir: Path) -> Manifest:
+    """A new run's manifest (``execution`` is filled by run_evaluation, ``env_protocol`` as envs start)."""
+    return Manifest(
+        run_id=run_id, run_dir=str(run_dir), created=_dt.datetime.now().isoformat(timespec="seconds"),
+        config=plan.config.to_dict(), argv=list(sys.argv),
+        suites=[{**p.to_dict(), "content_hash": p.content_hash()} for p in plan.protocols],
+        policy={"name": plan.config.policy, "declaration": plan.policy_decl.source,
+                "adapter": plan.policy_decl.adapter, "args": redact(plan.policy_args),
+                "execute_per_chunk": plan.policy_decl.execute, "identity": plan.policy.identity()},
+        selection={"tasks": plan.config.tasks, "rollouts": plan.config.rollouts,
+                   "seeds": list(plan.config.seeds) if plan.config.seeds else None,
+                   "variants": list(plan.config.variants),
+                   "shard": list(plan.config.shard) if plan.config.shard else None},
+        n_episodes=len(plan.keys), versions=package_versions(), git=git_commit(),
+        environment=environment(), assets=_assets_status(plan.protocols), status="running")
+
+
+def _check_new_run_dir(run_dir: Path) -> None:
+    """A new run goes only into a folder that holds no run and no episodes of an unknown run."""
+    if (run_dir / MANIFEST_FILE).exists():
+        raise UsageError(f"{run_dir} already holds a run; use --resume {run_dir} or another --out")
+    if (run_dir / EPISODES_FILE).exists():
+        raise UsageError(f"{run_dir} holds {EPISODES_FILE} but no {MANIFEST_FILE}: not a run to continue; "
+                         "pick another --out")
 
 
 def _resolve_run_dir(ref: str | os.PathLike) -> Path:
@@ -233,60 +299,69 @@ def run_evaluation(cfg: RunConfig | None = None, *, out: str | os.PathLike | Non
                    execution: ExecConfig | None = None) -> Path:
     """Run (or resume) an evaluation; returns the run directory. Results are appended as each
     episode finishes, so a killed run loses at most the episode in flight. ``execution`` picks the
-    backend (in-process by default; see runner/executors)."""
+    backend (in-process by default; see runner/executors). Everything is validated before anything
+    is written; one process at a time holds a run directory (``run.lock``: a second one exits 2)."""
     exe = execution or ExecConfig()
     exe.validate()
     if recorder_factory is not None and exe.backend != "inprocess":
         raise UsageError(f"--record works with --backend inprocess only (not {exe.backend})")
+    manifest: Manifest | None = None
     if resume is not None:
         run_dir = _resolve_run_dir(resume)
-        old = read_manifest(run_dir)
-        stored = RunConfig.from_dict(old["config"])
-        plan = plan_run(stored)
-        old_hashes = [s.get("content_hash") for s in old.get("suites", [])]
+        manifest = read_manifest(run_dir)
+        plan = plan_run(stored_config(manifest, run_dir))
+        old_hashes = [s.get("content_hash") for s in manifest.suites]
         new_hashes = [p.content_hash() for p in plan.protocols]
         if old_hashes != new_hashes:
+            plan.policy.close()
             raise UsageError(f"cannot resume {run_dir}: the suite protocol changed since the run started")
-        manifest = old
-        manifest.setdefault("resumed", []).append(_dt.datetime.now().isoformat(timespec="seconds"))
     else:
         if cfg is None:
             raise UsageError("run_evaluation needs a RunConfig or resume=")
-        plan = plan_run(cfg)
         run_id = Path(out).name if out else new_run_id(cfg)
         run_dir = Path(out) if out else runs_dir() / run_id
-        if (run_dir / "manifest.json").exists():
-            raise UsageError(f"{run_dir} already holds a run; use --resume {run_dir} or another --out")
-        manifest = None
+        _check_new_run_dir(run_dir)
+        plan = plan_run(cfg)
+    with ExitStack() as held:  # unwinds in reverse: lock, backend, policy
+        held.callback(plan.policy.close)
+        if manifest is not None:
+            held.enter_context(RunLock(run_dir))  # before reading what is done: a second --resume stops here
+        return _run_plan(plan, manifest, run_dir, run_id if manifest is None else manifest.run_id, exe,
+                         retry_errors, progress, recorder_factory, held)
+
+
+def _run_plan(plan: Plan, manifest: Manifest | None, run_dir: Path, run_id, exe: ExecConfig, retry_errors: bool,
+              progress: bool, recorder_factory, held: ExitStack) -> Path:
+    """Open the backend, and only then create (new run) or update the run directory and run what is
+    pending. ``held`` closes the backend and releases the run lock when the caller is done."""
     env_kwargs = env_kwargs_for(plan, all_cameras=recorder_factory is not None)
-    finished = {r.key.id: r for r in read_episodes(run_dir)} if run_dir.exists() else {}
+    finished = {r.key.id: r for r in read_episodes(run_dir)} if manifest is not None else {}
     done = {k for k, r in finished.items() if not (retry_errors and r.error)}
     pending = [k for k in plan.keys if k.id not in done]
     job = Job(pending, {p.name: p for p in plan.protocols}, env_kwargs, plan.config.env_wrappers,
               ChunkExecutor(plan.policy, execute=plan.policy_decl.execute))
-    try:
-        backend = open_backend(exe, job)  # bad settings / unreachable cluster: raised before anything is written
-    except BaseException:
-        plan.policy.close()
-        raise
-    try:
-        if manifest is None:
-            run_dir.mkdir(parents=True, exist_ok=True)
-            manifest = build_manifest(plan, run_id, run_dir)
-        manifest["execution"] = execution_record(plan, exe, env_kwargs)
-        manifest["status"] = "running"
-        write_manifest(run_dir, manifest)
-        _execute(plan, job, backend, run_dir, manifest, finished, done, progress, recorder_factory)
-    finally:
-        backend.close()
-        plan.policy.close()
-    complete = {r.key.id for r in read_episodes(run_dir)} >= {k.id for k in plan.keys}
-    manifest["status"] = "complete" if complete else "incomplete"
+    backend = open_backend(exe, job)  # bad settings / unreachable cluster: raised before anything is written
+    held.callback(backend.close)
+    if manifest is None:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        held.enter_context(RunLock(run_dir))
+        _check_new_run_dir(run_dir)  # again under the lock: another run may have started here meanwhile
+        manifest = build_manifest(plan, run_id, run_dir)
+    else:
+        manifest.resumed.append(_dt.datetime.now().isoformat(timespec="seconds"))
+    manifest.execution = execution_record(plan, exe, env_kwargs)
+    manifest.status = "running"
     write_manifest(run_dir, manifest)
+    try:
+        _execute(plan, job, backend, run_dir, manifest, finished, done, progress, recorder_factory)
+    finally:  # also on an exception or Ctrl-C: the manifest never stays "running"
+        complete = {r.key.id for r in read_episodes(run_dir)} >= {k.id for k in plan.keys}
+        manifest.status = "complete" if complete else "incomplete"
+        write_manifest(run_dir, manifest)
     return run_dir
 
 
-def _execute(plan: Plan, job: Job, backend, run_dir: Path, manifest: dict, finished: dict, done: set,
+def _execute(plan: Plan, job: Job, backend, run_dir: Path, manifest: Manifest, finished: dict, done: set,
              progress: bool, recorder_factory) -> None:
     """Run the job on the backend; each result is appended to the store as it arrives."""
     store = EpisodeStore(run_dir)
@@ -300,8 +375,8 @@ def _execute(plan: Plan, job: Job, backend, run_dir: Path, manifest: dict, finis
         _advance(bar, results)
 
     def on_env_protocol(suite: str, record: dict) -> None:
-        if not manifest["env_protocol"].get(suite):
-            manifest["env_protocol"][suite] = record
+        if not manifest.env_protocol.get(suite):
+            manifest.env_protocol[suite] = record
             write_manifest(run_dir, manifest)
 
     try:
@@ -331,4 +406,5 @@ def _advance(bar, results: list[EpisodeResult]) -> None:
     bar.update(1)
 
 
-__all__ = ["RunConfig", "Plan", "plan_run", "run_evaluation", "resolve_run_dir", "replace"]
+__all__ = ["RunConfig", "Plan", "expand_keys", "plan_run", "run_evaluation", "resolve_run_dir", "stored_config",
+           "replace"]

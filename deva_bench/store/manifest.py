@@ -6,6 +6,7 @@ import os
 import platform
 import subprocess
 import sys
+from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -44,19 +45,107 @@ def environment() -> dict[str, Any]:
             "MUJOCO_GL": os.environ.get("MUJOCO_GL")}
 
 
-def write_manifest(run_dir: str | os.PathLike, manifest: dict[str, Any]) -> Path:
-    """Write atomically (temp file + rename) so a kill never leaves a torn manifest."""
+SCHEMA_VERSION = 1
+STATUSES = ("running", "complete", "incomplete")
+
+# field -> accepted JSON types (None: the field may be null); every field is optional on read, so
+# hand-made and older manifests (no "schema" key: version 1) still load.
+_KINDS: dict[str, tuple[type | None, ...]] = {
+    "run_id": (str, None), "status": (str, None), "created": (str, None), "run_dir": (str, None),
+    "config": (dict, None), "argv": (list,), "suites": (list,), "policy": (dict,), "selection": (dict,),
+    "n_episodes": (int, None), "versions": (dict,), "git": (dict,), "environment": (dict,),
+    "assets": (dict,), "execution": (dict,), "env_protocol": (dict,), "resumed": (list,),
+    "merged_from": (list,), "synthetic": (bool,),
+}
+
+
+def _bad(where: str, msg: str):
+    from deva_bench.errors import UsageError
+
+    return UsageError(f"{where}: {msg}")
+
+
+@dataclass
+class Manifest:
+    """The typed content of ``manifest.json``. ``config`` is the run's ``RunConfig.to_dict()`` (None
+    for runs not made by ``run_evaluation``, e.g. synthetic ones); ``other`` keeps unknown keys."""
+
+    run_id: str | None = None
+    status: str | None = None
+    created: str | None = None
+    run_dir: str | None = None
+    config: dict[str, Any] | None = None
+    argv: list[str] = field(default_factory=list)
+    suites: list[dict[str, Any]] = field(default_factory=list)
+    policy: dict[str, Any] = field(default_factory=dict)
+    selection: dict[str, Any] = field(default_factory=dict)
+    n_episodes: int | None = None
+    versions: dict[str, Any] = field(default_factory=dict)
+    git: dict[str, Any] = field(default_factory=dict)
+    environment: dict[str, Any] = field(default_factory=dict)
+    assets: dict[str, Any] = field(default_factory=dict)
+    execution: dict[str, Any] = field(default_factory=dict)
+    env_protocol: dict[str, Any] = field(default_factory=dict)
+    resumed: list[str] = field(default_factory=list)
+    merged_from: list[dict[str, Any]] = field(default_factory=list)
+    synthetic: bool = False
+    other: dict[str, Any] = field(default_factory=dict)
+    schema: int = SCHEMA_VERSION
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str = "manifest") -> "Manifest":
+        """Validate a parsed ``manifest.json``; UsageError (one line) naming the first bad field."""
+        if not isinstance(d, dict):
+            raise _bad(where, f"expected a JSON object, got {type(d).__name__}")
+        schema = d.get("schema", SCHEMA_VERSION)
+        if schema != SCHEMA_VERSION or isinstance(schema, bool):
+            raise _bad(where, f"manifest schema {schema!r} is not supported (this deva-bench reads {SCHEMA_VERSION})")
+        for name, kinds in _KINDS.items():
+            if name not in d:
+                continue
+            v = d[name]
+            ok = (v is None and None in kinds) or any(k is not None and isinstance(v, k) for k in kinds)
+            if ok and isinstance(v, bool) and bool not in kinds:
+                ok = False
+            if not ok:
+                want = " or ".join("null" if k is None else k.__name__ for k in kinds)
+                raise _bad(where, f"field {name!r} should be {want}, got {type(v).__name__}")
+        if d.get("status") is not None and d["status"] not in STATUSES:
+            raise _bad(where, f"status {d['status']!r} is not one of {', '.join(STATUSES)}")
+        for name in ("suites", "merged_from"):
+            if not all(isinstance(x, dict) for x in d.get(name) or []):
+                raise _bad(where, f"every entry of {name!r} should be an object")
+        known = {k: d[k] for k in _KINDS if k in d}
+        return cls(**known, other={k: v for k, v in d.items() if k not in _KINDS and k != "schema"})
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form; None-valued fields are left out (readers use ``.get(key, default)``)."""
+        out: dict[str, Any] = {**self.other, "schema": self.schema}
+        for name in _KINDS:
+            v = getattr(self, name)
+            if v is not None:
+                out[name] = v
+        return out
+
+
+def write_manifest(run_dir: str | os.PathLike, manifest: "Manifest | dict[str, Any]") -> Path:
+    """Validate, then write atomically (temp file + rename) so a kill never leaves a torn manifest."""
+    if not isinstance(manifest, Manifest):
+        manifest = Manifest.from_dict(manifest)
     path = Path(run_dir) / MANIFEST_FILE
     tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
+    tmp.write_text(json.dumps(manifest.to_dict(), indent=2, sort_keys=True, default=str) + "\n")
     os.replace(tmp, path)
     return path
 
 
-def read_manifest(run_dir: str | os.PathLike) -> dict[str, Any]:
+def read_manifest(run_dir: str | os.PathLike) -> Manifest:
+    """The run's validated manifest; UsageError (one line) if missing, unreadable or malformed."""
     path = Path(run_dir) / MANIFEST_FILE
-    if not path.exists():
-        from deva_bench.errors import UsageError
-
-        raise UsageError(f"{run_dir} is not a run directory (no {MANIFEST_FILE})")
-    return json.loads(path.read_text())
+    if not path.is_file():
+        raise _bad(str(run_dir), f"not a run directory (no {MANIFEST_FILE})")
+    try:
+        d = json.loads(path.read_bytes())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise _bad(str(path), f"unreadable ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from None
+    return Manifest.from_dict(d, where=str(path))

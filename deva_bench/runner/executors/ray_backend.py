@@ -13,7 +13,8 @@ import sys
 
 from deva_bench.errors import UsageError
 
-_ENV_VARS = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DEVA_RUNS_DIR", "LIBERO_CONFIG_PATH")
+_ENV_VARS = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DEVA_RUNS_DIR", "LIBERO_CONFIG_PATH", "DEVA_SIM_PYTHON",
+             "DEVA_EXTRA_WRAPPERS")
 
 
 class EnvActor:

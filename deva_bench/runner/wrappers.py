@@ -1,0 +1,44 @@
+"""The env wrappers a run may apply: registered ``"module:callable(env, protocol) -> env"`` refs only.
+
+A run's config (and so ``manifest.json``, which ``--resume`` reads) names its wrappers; a name is
+imported and called only if it is registered here: the built-in perturbation wrappers, plus refs you
+list in ``$DEVA_EXTRA_WRAPPERS`` (comma-separated; your environment, never a run folder or a YAML).
+"""
+from __future__ import annotations
+
+import os
+from typing import Any, Callable, Sequence
+
+from deva_bench.errors import UsageError
+
+BUILTIN_WRAPPERS = ("deva_bench.perturb:wrap", "deva_bench.perturb:wrap_all_cameras")
+EXTRA_WRAPPERS_ENV = "DEVA_EXTRA_WRAPPERS"
+
+
+def registered_wrappers() -> tuple[str, ...]:
+    """Built-in wrappers, then those of ``$DEVA_EXTRA_WRAPPERS``."""
+    extra = [r.strip() for r in os.environ.get(EXTRA_WRAPPERS_ENV, "").split(",") if r.strip()]
+    return BUILTIN_WRAPPERS + tuple(r for r in extra if r not in BUILTIN_WRAPPERS)
+
+
+def load_wrapper(ref: str) -> Callable[[Any, Any], Any]:
+    """The callable of a registered wrapper; UsageError (one line) if unregistered or unloadable."""
+    from deva_bench.registry import load_ref
+
+    known = registered_wrappers()
+    if not isinstance(ref, str) or ref not in known:
+        raise UsageError(f"env wrapper {ref!r} is not registered (known: {', '.join(known)}; "
+                         f"add your own to ${EXTRA_WRAPPERS_ENV})")
+    try:
+        fn = load_ref(ref)
+    except ImportError as e:
+        raise UsageError(f"env wrapper {ref!r}: cannot import it ({type(e).__name__}: {e})") from None
+    if not callable(fn):
+        raise UsageError(f"env wrapper {ref!r} is not callable")
+    return fn
+
+
+def check_wrappers(refs: Sequence[str]) -> None:
+    """Resolve every wrapper of a run before anything is written."""
+    for ref in refs:
+        load_wrapper(ref)
