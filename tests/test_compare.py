@@ -4,6 +4,7 @@ import json
 import pytest
 
 from deva_bench.cli import main as cli
+from deva_bench.errors import UsageError
 from deva_bench.report.compare import compare_runs, protocol_differences
 from deva_bench.report.synthetic import protocol_dict, write_run
 from deva_bench.scoring import mcnemar_exact
@@ -66,3 +67,41 @@ def test_render_settings_and_seeds_are_flagged(tmp_path):
     assert sev["environment.MUJOCO_GL"] == "unfair"
     assert sev["selection.seeds"] == "note"
     assert protocol_differences(ma, ma) == []
+
+
+def _one_line_exit_2(argv, capsys, needle):
+    assert cli(argv) == 2
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and out == "", (out, err)
+
+
+def test_no_common_episode_is_an_error_even_with_strict(tmp_path, capsys):
+    """Defect 14: other-seed runs share no episode key; that was an empty table, exit 0, 'like for like'."""
+    ra = write_run(tmp_path / "A", [ep(i, True, seed=0) for i in range(5)], [protocol_dict("libero_goal")])
+    rb = write_run(tmp_path / "B", [ep(i, True, seed=1) for i in range(5)], [protocol_dict("libero_goal")])
+    with pytest.raises(UsageError, match="no episode in common"):
+        compare_runs(ra, rb)
+    for extra in ([], ["--strict"], ["--format", "json"]):
+        _one_line_exit_2(["compare", str(ra), str(rb), *extra], capsys, "no episode in common (A has 5, B has 5")
+
+
+def test_only_errored_common_episodes_is_an_error(tmp_path, capsys):
+    ra = write_run(tmp_path / "A", [ep(0, True), ep(1, False, error="crash")], [protocol_dict("libero_goal")])
+    rb = write_run(tmp_path / "B", [ep(0, True, error="crash"), ep(1, True)], [protocol_dict("libero_goal")])
+    _one_line_exit_2(["compare", str(ra), str(rb)], capsys, "all 2 common episodes errored")
+
+
+def test_like_for_like_only_when_episode_keys_match(tmp_path, capsys):
+    proto = [protocol_dict("libero_goal")]
+    same_a = write_run(tmp_path / "A", [ep(i, i < 3) for i in range(6)], proto, policy={"name": "a"})
+    same_b = write_run(tmp_path / "B", [ep(i, i < 4) for i in range(6)], proto, policy={"name": "b"})
+    part_b = write_run(tmp_path / "C", [ep(i, i < 4) for i in range(3, 9)], proto, policy={"name": "c"})
+    assert cli(["compare", str(same_a), str(same_b)]) == 0
+    out = capsys.readouterr().out
+    assert "Protocol: identical manifests" in out or "Protocol: like for like" in out
+    assert compare_runs(same_a, same_b)["same_episodes"] is True
+    assert cli(["compare", str(same_a), str(part_b)]) == 0
+    out = capsys.readouterr().out
+    assert "like for like (" not in out and "not like for like" in out and "3 only in A, 3 only in B" in out
+    assert compare_runs(same_a, part_b)["same_episodes"] is False

@@ -5,6 +5,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from deva_bench.errors import UsageError
 from deva_bench.scoring.paired import mcnemar_exact, paired_bootstrap
 from deva_bench.store import read_episodes, read_manifest
 from deva_bench.types import EpisodeResult
@@ -95,19 +96,23 @@ def _pair_stats(pairs: list[tuple[EpisodeResult, EpisodeResult]]) -> dict:
 
 def compare_runs(run_a: str | Path, run_b: str | Path) -> dict:
     """Pair episodes by key (errors in either run excluded) and test B − A per suite and overall."""
-    ma, mb = read_manifest(run_a).to_dict(), read_manifest(run_b).to_dict()
+    ma, mb = read_manifest(run_a), read_manifest(run_b)
     ea = {r.key.id: r for r in read_episodes(run_a)}
     eb = {r.key.id: r for r in read_episodes(run_b)}
     common = sorted(set(ea) & set(eb))
     errored = [k for k in common if ea[k].error is not None or eb[k].error is not None]
     pairs = [(ea[k], eb[k]) for k in common if k not in errored]
+    if not pairs:
+        why = (f"all {len(common)} common episodes errored in A or B" if common else
+               f"no episode in common (A has {len(ea)}, B has {len(eb)}: other suites, tasks, seeds or episodes?)")
+        raise UsageError(f"nothing to compare between {run_a} and {run_b}: {why}")
     groups: dict[str, list] = {}
     for x, y in pairs:
         groups.setdefault(x.key.suite, []).append((x, y))
     return {"a": {"run": str(run_a), "run_id": ma.get("run_id"), "policy": ma.get("policy")},
             "b": {"run": str(run_b), "run_id": mb.get("run_id"), "policy": mb.get("policy")},
             "only_a": len(set(ea) - set(eb)), "only_b": len(set(eb) - set(ea)),
-            "excluded_errors": len(errored),
+            "excluded_errors": len(errored), "same_episodes": set(ea) == set(eb),
             "suites": {s: _pair_stats(p) for s, p in sorted(groups.items())},
             "all": _pair_stats(pairs) if pairs else None,
             "differences": [d.__dict__ for d in protocol_differences(ma, mb)]}
@@ -146,6 +151,9 @@ def compare_markdown(res: dict) -> str:
     lines.append("")
     if unfair:
         lines.append(f"**WARNING: {len(unfair)} protocol difference(s) make this comparison unfair:**")
+    elif not res.get("same_episodes", True):
+        lines.append(f"Protocol: no unfair difference, but the runs hold different episodes ({res['only_a']} only "
+                     f"in A, {res['only_b']} only in B): not like for like; only the common ones are paired.")
     elif diffs:
         lines.append("Protocol: like for like (differences below are informational).")
     else:
