@@ -96,7 +96,7 @@ def _pair_stats(pairs: list[tuple[EpisodeResult, EpisodeResult]]) -> dict:
 
 def compare_runs(run_a: str | Path, run_b: str | Path) -> dict:
     """Pair episodes by key (errors in either run excluded) and test B − A per suite and overall."""
-    ma, mb = read_manifest(run_a), read_manifest(run_b)
+    ma, mb = read_manifest(run_a).to_dict(), read_manifest(run_b).to_dict()
     ea = {r.key.id: r for r in read_episodes(run_a)}
     eb = {r.key.id: r for r in read_episodes(run_b)}
     common = sorted(set(ea) & set(eb))
