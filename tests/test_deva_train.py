@@ -9,7 +9,8 @@ torch.set_num_threads(1)
 
 from deva_bench.cli import main as cli  # noqa: E402
 from deva_bench.errors import UsageError  # noqa: E402
-from deva_bench.models.deva.data import EpisodeDataset, read_episode, write_episode  # noqa: E402
+from deva_bench.datasets.npz import write_episode  # noqa: E402
+from deva_bench.models.deva.data import EpisodeDataset, read_episode  # noqa: E402
 from deva_bench.models.deva.normalize import Normalizer  # noqa: E402
 from deva_bench.models.deva.tiling import tile, untile  # noqa: E402
 

@@ -17,37 +17,9 @@ def add_arguments(p) -> None:
                    help="which episodes to write (default: successful ones only)")
 
 
-class DatasetRecorder:
-    """A runner recorder (start_episode / log_step / end_episode) writing one npz per episode."""
-
-    def __init__(self, directory: Path, keep: str = "success"):
-        self.directory, self.keep = Path(directory), keep
-        self.entries: list[dict] = []
-        self._buf = self._key = None
-
-    def start_episode(self, key, info, first_obs) -> None:
-        from deva_bench.datasets.npz import EpisodeBuffer
-
-        self._key, self._buf = key, EpisodeBuffer(first_obs)
-
-    def log_step(self, t, obs, action, reward, info) -> None:
-        self._buf.add(obs, action, reward, bool(info.get("success", False)))
-
-    def end_episode(self, result) -> None:
-        from deva_bench.datasets.npz import episode_filename
-
-        buf, self._buf = self._buf, None
-        if buf is None or result.error or (self.keep == "success" and not result.success):
-            return
-        name = episode_filename(result.key)
-        buf.write(self.directory / name)
-        self.entries.append({"file": name, "key": result.key.to_dict(), "success": bool(result.success),
-                             "steps": len(buf.actions), "instruction": str(buf.obs[0].get("instruction", ""))})
-
-
 def main(args) -> int:
     from deva_bench.commands.run import config_from_args, finish
-    from deva_bench.datasets.npz import write_index
+    from deva_bench.datasets.recorder import DatasetRecorder
     from deva_bench.protocol import resolve_suites
     from deva_bench.runner.run import run_evaluation
 
@@ -60,10 +32,6 @@ def main(args) -> int:
     recorder = DatasetRecorder(Path(args.out), keep=args.keep)
     run_dir = run_evaluation(cfg, out=args.out, progress=not args.no_progress,
                              recorder_factory=lambda _run_dir: recorder)
-    meta = {"suites": [p.name for p in protocols], "policy": cfg.policy, "keep": args.keep,
-            "cameras": {p.name: list(p.cameras) for p in protocols},
-            "resolution": {p.name: list(p.resolution) for p in protocols},
-            "state_layout": {p.name: p.options.get("state_layout") for p in protocols}}
-    write_index(run_dir, meta, recorder.entries)
+    recorder.write_index(run_dir, protocols, cfg.policy)
     print(f"wrote {len(recorder.entries)} episodes to {run_dir}")
     return finish(run_dir, args)

@@ -9,7 +9,11 @@ Keys of ``<out>/<suite>_t<task>_s<seed>_e<episode>.npz`` (T = steps of the episo
 - ``reward`` float32 (T,), ``success`` bool (T,): after action t
 - ``sim_obs`` float64 (T, D) where the suite exposes it (Meta-World: the 39-dim observation)
 
+Optional (training targets, :mod:`deva_bench.models.deva.data` reads them): ``affordance_<camera>``
+float32 (T, H, W) in [0, 1], ``depth_<camera>`` float32 (T, H, W) in metres.
+
 Everything but ``instruction`` has T rows. ``dataset.json`` in the same folder lists the episodes.
+:func:`save_arrays` is the one npz writer (atomic: a temp file, then rename).
 """
 from __future__ import annotations
 
@@ -61,19 +65,38 @@ class EpisodeBuffer:
         return out
 
     def write(self, path: Path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez_compressed(tmp, **self.arrays())
-        tmp.replace(path)
-        return path
+        return save_arrays(path, self.arrays())
+
+
+def save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> Path:
+    """Write ``arrays`` as one compressed npz at ``path``, atomically (readers skip ``*.tmp.npz``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    tmp.replace(path)
+    return path
+
+
+def write_episode(path: Path, images: dict[str, np.ndarray], actions, state, instruction: str,
+                  affordance: dict[str, np.ndarray] | None = None,
+                  depth: dict[str, np.ndarray] | None = None) -> Path:
+    """Write one episode from whole arrays (the format above; e.g. converted or synthetic data)."""
+    arrays: dict[str, np.ndarray] = {f"images_{c}": np.asarray(v, dtype=np.uint8) for c, v in images.items()}
+    arrays.update(actions=np.asarray(actions, dtype=np.float32), state=np.asarray(state, dtype=np.float32),
+                  instruction=np.array(str(instruction)))
+    for prefix, maps in (("affordance", affordance), ("depth", depth)):
+        for c, v in (maps or {}).items():
+            arrays[f"{prefix}_{c}"] = np.asarray(v, dtype=np.float32)
+    return save_arrays(path, arrays)
 
 
 def read_episode(path: Path) -> dict[str, Any]:
     """One episode file as a dict of arrays (``instruction`` as str)."""
     with np.load(path, allow_pickle=False) as z:
         data = {k: z[k] for k in z.files}
-    data["instruction"] = str(data["instruction"])
+    if "instruction" in data:
+        data["instruction"] = str(data["instruction"])
     return data
 
 

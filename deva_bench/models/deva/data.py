@@ -9,8 +9,9 @@ Keys of an episode file (T steps; see docs/deva.md):
 - optional ``affordance_<camera>`` float (T, H, W) in [0, 1] (contact heatmaps)
 - optional ``depth_<camera>``      float (T, H, W) in metres (<= 0 or non-finite = invalid)
 
-This is the layout ``deva-bench record`` writes (deva_bench/datasets/npz.py); its extra keys
-(reward, success, sim_obs) are ignored here, as are ``dataset.json`` and ``*.tmp.npz`` files.
+This is the layout :mod:`deva_bench.datasets.npz` writes (``deva-bench record``, or
+``write_episode`` from arrays); its extra keys (reward, success, sim_obs) are ignored here, as are
+``dataset.json`` and ``*.tmp.npz`` files.
 
 :class:`EpisodeDataset` tiles the cameras into the config's frame and cuts training samples:
 the frame at t plus ``future_frames`` frames every ``frame_stride`` steps, the action chunk
@@ -23,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from deva_bench.datasets import npz
 from deva_bench.errors import UsageError
 from deva_bench.models.deva.normalize import Normalizer
 from deva_bench.models.deva.tiling import tile
@@ -30,27 +32,10 @@ from deva_bench.models.deva.tiling import tile
 REQUIRED = ("actions", "state", "instruction")
 
 
-def write_episode(path: Path, images: dict[str, np.ndarray], actions: np.ndarray, state: np.ndarray,
-                  instruction: str, affordance: dict[str, np.ndarray] | None = None,
-                  depth: dict[str, np.ndarray] | None = None) -> Path:
-    """Write one episode in the format above (compressed)."""
-    arrays: dict[str, np.ndarray] = {f"images_{c}": np.asarray(v, dtype=np.uint8) for c, v in images.items()}
-    arrays.update(actions=np.asarray(actions, dtype=np.float32), state=np.asarray(state, dtype=np.float32),
-                  instruction=np.array(str(instruction)))
-    for prefix, maps in (("affordance", affordance), ("depth", depth)):
-        for c, v in (maps or {}).items():
-            arrays[f"{prefix}_{c}"] = np.asarray(v, dtype=np.float32)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(path, **arrays)
-    return path
-
-
 def read_episode(path: Path, cameras: tuple[str, ...]) -> dict:
     """Load and check one episode file; UsageError naming the file and the missing key."""
     try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
+        data = npz.read_episode(path)
     except (OSError, ValueError) as e:
         raise UsageError(f"{path}: not a readable npz episode ({e})") from None
     need = list(REQUIRED) + [f"images_{c}" for c in cameras]
@@ -63,7 +48,6 @@ def read_episode(path: Path, cameras: tuple[str, ...]) -> dict:
     for k, v in data.items():
         if k != "instruction" and len(v) != t:
             raise UsageError(f"{path}: {k!r} has {len(v)} steps, actions has {t}")
-    data["instruction"] = str(data["instruction"])
     return data
 
 
