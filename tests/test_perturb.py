@@ -133,3 +133,17 @@ def test_contact_sheet_grid_layout(tmp_path):
     assert img.shape == (2 * (32 + CELL_CAPTION_H), 3 * 40, 3)
     assert (img[:32, 40:80] == 60).all() and (img[:32, 80:120] == 180).all() and (img[:32, :40] == 0).all()
     assert (img[32:32 + CELL_CAPTION_H, :40] < 255).any()  # a caption was drawn
+
+
+def test_liberoplus_catalog_names_axes_in_the_perturb_vocabulary():
+    """Official LIBERO-Plus variants and `deva-bench perturb` share one axis vocabulary."""
+    from deva_bench.envs.libero_plus import catalog
+    from deva_bench.perturb.variants import AXES, AXIS_LABELS
+
+    base = "put_the_bowl_on_the_plate"
+    names = [f"{base}_view_30_0_100_0_0_initstate_0", f"{base}_view_0_0_100_0_0_initstate_7",
+             f"{base}_language_2_view_0_0_100_0_0_initstate_0", f"{base}_view_0_0_100_0_0_initstate_0_noise_4",
+             f"{base}_light_3", f"{base}_table_1", f"{base}_add_2"]
+    axes = [catalog.parse(n).axis for n in names]
+    assert axes == ["camera", "robot_init", "language", "noise", "lighting", "background", "layout"]
+    assert set(axes) == set(AXES) == set(AXIS_LABELS) and catalog.AXES is AXES

@@ -10,6 +10,7 @@ import random
 from pathlib import Path
 from typing import Any
 
+from deva_bench.perturb.variants import parse_variant
 from deva_bench.store import EpisodeStore, write_manifest
 from deva_bench.types import EpisodeKey, EpisodeResult
 
@@ -60,8 +61,10 @@ def make_run(run_dir: str | Path, rates: dict[str, float], *, tasks: int = 3, se
             score = None
             if scores:
                 score = 1.0 if ok else rng.choice([0.0, 0.25, 0.5, 0.75])
-            extra = {"perturbation": {"axis": k.variant.split(":")[0], "level": k.variant.split(":")[-1],
-                                      "params": {"synthetic": True}}} if k.variant else {}
+            extra = {}
+            if k.variant:  # what the perturb wrappers record (deva_bench.perturb.base.record)
+                axis, level = parse_variant(k.variant)
+                extra = {"perturbation": {"axis": axis, "level": level, "params": {"synthetic": True}}}
             store.append(EpisodeResult(key=k, success=ok and err is None,
                                        steps=rng.randint(cap // 4, cap - 1) if ok else cap,
                                        wall_time_s=round(rng.uniform(20, 40), 3), init_state=k.episode,
