@@ -218,3 +218,38 @@ def test_missing_extra_policies_dir_is_listed(tmp_path, monkeypatch, capsys):
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+# -- defect 12: workers must not print BrokenPipe tracebacks when the parent is killed ------------
+
+def test_pool_worker_stops_quietly_when_the_parent_is_gone(capfd):
+    """runner/executors/pool.py worker_main: a reply to a closed pipe ended in a BrokenPipe traceback."""
+    import multiprocessing as mp
+
+    from deva_bench.runner.executors.pool import worker_main
+
+    ctx = mp.get_context("spawn")
+    parent, child = ctx.Pipe()
+    proc = ctx.Process(target=worker_main, args=(child, {}, {}, ()))
+    proc.start()
+    child.close()
+    parent.send(("ping",))  # buffered; the worker reads it after we are gone
+    parent.close()
+    proc.join(60)
+    err = capfd.readouterr().err
+    assert proc.exitcode == 0 and "Traceback" not in err and "BrokenPipe" not in err, err
+
+
+def test_sim_python_worker_stops_quietly_when_the_runner_is_gone():
+    """envs/subprocess/worker.py serve: writing a reply to a closed stdout pipe raised BrokenPipeError."""
+    import subprocess
+
+    from deva_bench.envs.subprocess.wire import encode
+
+    p = subprocess.Popen([sys.executable, "-m", "deva_bench.envs.subprocess.worker"], stdin=subprocess.PIPE,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()  # the runner is gone before the worker answers
+    p.stdin.write(encode({"cmd": "ping"}))
+    p.stdin.close()
+    err = p.stderr.read().decode()
+    assert p.wait(60) == 0 and "Traceback" not in err and "BrokenPipe" not in err, err

@@ -90,7 +90,10 @@ def serve(in_fd: int, out_fd: int) -> int:
             where = f" at {tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno}" if tb else ""
             reply = {"ok": False, "kind": "usage" if isinstance(e, UsageError) else "error",
                      "error": f"{e}" if isinstance(e, UsageError) else f"{type(e).__name__}: {e}{where}"}
-        write_message(out_fd, reply)
+        try:
+            write_message(out_fd, reply)
+        except OSError:  # BrokenPipe: the runner is gone (killed); stop without a traceback
+            break
         if req.get("cmd") == "close" if isinstance(req, dict) else False:
             break
     if worker.env is not None:

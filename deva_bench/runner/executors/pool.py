@@ -27,7 +27,10 @@ def worker_main(conn, protocols, env_kwargs, wrappers) -> None:
             reply = host.handle(msg)
             if reply is None:
                 break
-            conn.send(reply)
+            try:
+                conn.send(reply)
+            except OSError:  # BrokenPipe: the parent is gone (killed); stop without a traceback
+                break
     finally:
         host.drop()
 
