@@ -5,6 +5,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from deva_bench.report.render import markdown_table
 from deva_bench.errors import UsageError
 from deva_bench.scoring.paired import mcnemar_exact, paired_bootstrap
 from deva_bench.store import read_episodes, read_manifest
@@ -130,22 +131,22 @@ def compare_markdown(res: dict) -> str:
     lines = [f"# Compare A = {name('a')} vs B = {name('b')}", "",
              f"Paired by episode key: {res['all']['n_pairs'] if res['all'] else 0} pairs; "
              f"{res['only_a']} only in A, {res['only_b']} only in B, {res['excluded_errors']} excluded "
-             "(error in either run).", "",
-             "| Suite | Pairs | A % | B % | Δ B−A (pp) [95% CI] | A only / B only | McNemar p |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
+             "(error in either run).", ""]
     rows = list(res["suites"].items()) + ([("All", res["all"])] if res["all"] and len(res["suites"]) > 1 else [])
+    table = []
     for s, d in rows:
         sd = d["success_diff"]
         ci = f" [{100 * sd['ci95'][0]:+.1f}, {100 * sd['ci95'][1]:+.1f}]" if sd["ci95"] else ""
-        lines.append(f"| {s} | {d['n_pairs']} | {_pct(d['a_rate'])} | {_pct(d['b_rate'])} | "
-                     f"{100 * sd['diff']:+.1f}{ci} | {d['a_only']} / {d['b_only']} | {d['mcnemar_p']:.3g} |")
+        table.append([s, d["n_pairs"], _pct(d["a_rate"]), _pct(d["b_rate"]), f"{100 * sd['diff']:+.1f}{ci}",
+                      f"{d['a_only']} / {d['b_only']}", f"{d['mcnemar_p']:.3g}"])
+    lines.append(markdown_table(["Suite", "Pairs", "A %", "B %", "Δ B−A (pp) [95% CI]", "A only / B only",
+                                 "McNemar p"], table))
     scored = [(s, d["score_diff"]) for s, d in rows if "score_diff" in d]
     if scored:
-        lines += ["", "Partial credit (paired bootstrap):", "",
-                  "| Suite | Pairs | Δ B−A (pp) [95% CI] | p |", "|---|---:|---:|---:|"]
-        for s, sd in scored:
-            lines.append(f"| {s} | {sd['n']} | {100 * sd['diff']:+.1f} [{100 * sd['ci95'][0]:+.1f}, "
-                         f"{100 * sd['ci95'][1]:+.1f}] | {sd['p']:.3g} |")
+        lines += ["", "Partial credit (paired bootstrap):", ""]
+        lines.append(markdown_table(["Suite", "Pairs", "Δ B−A (pp) [95% CI]", "p"],
+                                    [[s, sd["n"], f"{100 * sd['diff']:+.1f} [{100 * sd['ci95'][0]:+.1f}, "
+                                      f"{100 * sd['ci95'][1]:+.1f}]", f"{sd['p']:.3g}"] for s, sd in scored]))
     diffs = [Difference(**d) for d in res["differences"]]
     unfair = [d for d in diffs if d.severity == "unfair"]
     lines.append("")
