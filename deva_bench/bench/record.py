@@ -50,7 +50,7 @@ def bench_record(kind: str = "rerun", suite: str = "libero_spatial", task: int =
     from deva_bench.types import EpisodeKey
 
     proto = load_suite(suite)
-    pol, decl, _ = make_policy(policy, {}, action_dim=proto.action_dim)
+    pol, decl, _ = make_policy(policy, {}, action_dim=proto.action_dim, simulator=proto.simulator)
     executor = ChunkExecutor(pol, execute=decl.execute)
     env = make_env(proto, int(task), {"max_steps": int(steps)})
     run_dir = Path(out or tempfile.mkdtemp(prefix="deva-bench-record-"))
