@@ -40,6 +40,21 @@ DECODE_THREADS = 2
 log = logging.getLogger(__name__)
 
 
+def _return_large_buffers() -> None:
+    """glibc only: keep every allocation of 1 MiB or more mmapped, so the memory of a large frame goes
+    back to the system once it is freed. (By default glibc raises its mmap threshold to the largest
+    block freed, up to 32 MiB; frames near the limit then stay resident, fragmented by small objects.)"""
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        ctypes.CDLL("libc.so.6").mallopt(-3, 1 << 20)  # M_MMAP_THRESHOLD
+    except (OSError, AttributeError):  # not glibc
+        pass
+
+
 def _connection_class():
     """websockets' server connection whose protocol, when it fails a connection itself (a frame
     over ``max_size``, seen from its header; invalid UTF-8; bad framing), first sends the reason
@@ -197,6 +212,7 @@ class PolicyServer:
 
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
+        _return_large_buffers()
         self.batcher = Batcher(self.policy, self.batch_wait_ms / 1e3, self.max_batch)
         self._decoder = ThreadPoolExecutor(max_workers=DECODE_THREADS, thread_name_prefix="deva-decode")
         batch_task = asyncio.create_task(self.batcher.run())
