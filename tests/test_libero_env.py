@@ -106,3 +106,51 @@ def test_goal_credit_counts_predicates_at_the_best_moment():
         assert env.unwrapped.goal_fraction() == 0.0 and info["episode_metrics"]["goal_credit"] == 0.5
     finally:
         env.close()
+
+
+def test_bit_identical_to_a_raw_hf_libero_loop():
+    """LiberoEnv against the loop openpi / OpenVLA write by hand on hf-libero (OffScreenRenderEnv, seed,
+    reset, set_init_state, 10 settle steps rendered every step, then the actions): every image,
+    the proprio state, reward and done are bit-identical, though LiberoEnv skips settle renders."""
+    import robosuite.utils.transform_utils as T
+
+    from deva_bench.envs.libero.loader import import_libero, load_init_states, task_files
+
+    proto = deva_bench.load_suite("libero_spatial")
+    files = task_files(proto.name, proto.tasks[0])
+    actions = np.random.default_rng(0).uniform(-1, 1, (6, 7))
+    cams = list(proto.cameras)
+
+    def frame(raw):
+        images = {c: np.ascontiguousarray(raw[f"{c}_image"][::-1, ::-1]) for c in cams}
+        state = np.concatenate([raw["robot0_eef_pos"], T.quat2axisangle(raw["robot0_eef_quat"].copy()),
+                                raw["robot0_gripper_qpos"]])
+        return images, state
+
+    sim = import_libero().OffScreenRenderEnv(bddl_file_name=str(files.bddl), camera_heights=128, camera_widths=128,
+                                             camera_names=cams, control_freq=20, controller="OSC_POSE", hard_reset=True)
+    try:
+        sim.seed(5)
+        sim.reset()
+        raw = sim.set_init_state(load_init_states(str(files.init_states))[3])
+        for _ in range(10):
+            raw, _, _, _ = sim.step(np.array([0, 0, 0, 0, 0, 0, -1.0]))
+        ref = [(*frame(raw), None, None)]
+        for a in actions:
+            raw, r, done, _ = sim.step(a.copy())
+            ref.append((*frame(raw), float(r), bool(done)))
+    finally:
+        sim.close()
+    env = deva_bench.make("libero_spatial", 0, resolution=(128, 128))
+    try:
+        obs, _ = env.reset(seed=5, options={"init_state": 3})
+        got = [(obs["images"], obs["state"], None, None)]
+        for a in actions:
+            obs, r, term, _, _ = env.step(a)
+            got.append((obs["images"], obs["state"], r, term))
+    finally:
+        env.close()
+    for i, ((img_a, st_a, r_a, d_a), (img_b, st_b, r_b, d_b)) in enumerate(zip(ref, got)):
+        assert all(np.array_equal(img_a[c], img_b[c]) for c in cams), f"images differ at step {i}"
+        assert np.array_equal(st_a, st_b), f"state differs at step {i}: {st_a} vs {st_b}"
+        assert (r_a, d_a) == (r_b, d_b), i

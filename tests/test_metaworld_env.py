@@ -91,7 +91,7 @@ def test_ml45_test_hides_the_goal_from_metaworld_but_not_from_sim_obs():
     env = deva_bench.make("metaworld_ml45_test", 2, cameras=())  # hand-insert-v3
     try:
         obs, _ = env.reset(seed=0, options={"init_state": 0})
-        raw = env.unwrapped._raw_obs
+        raw = env.unwrapped._last_raw
         assert np.all(raw[-3:] == 0) and np.any(obs["sim_obs"][-3:] != 0)
     finally:
         env.close()

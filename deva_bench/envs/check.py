@@ -1,7 +1,8 @@
 """The env checker shipped with deva-bench: spaces, determinism, info keys, caps, bad actions.
 
-Works on any deva-bench suite env. ``check_env`` returns one ``Check`` per property so a CLI or a
-test can show exactly which contract broke.
+Works on any deva-bench suite env (a :class:`~deva_bench.envs.base.SuiteEnv`, or its proxy in a
+``--sim-python`` worker). ``check_env`` returns one ``Check`` per property so a CLI or a test can
+show exactly which contract broke.
 """
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ from typing import Any, Callable
 
 import numpy as np
 from gymnasium import spaces
+
+from deva_bench.envs.keys import SUCCESS
 
 
 @dataclass
@@ -59,7 +62,7 @@ def check_env(env, seed: int = 0, init_state: int | None = 0, steps: int = 3) ->
         obs, info = env.reset(seed=seed, options=opts)
         state["obs"] = obs
         assert env.observation_space.contains(obs), "reset observation not in observation_space"
-        assert "success" in info, "reset info lacks 'success'"
+        assert SUCCESS in info, f"reset info lacks {SUCCESS!r}"
         return None
 
     def deterministic():
@@ -76,12 +79,20 @@ def check_env(env, seed: int = 0, init_state: int | None = 0, steps: int = 3) ->
             obs, r, term, trunc, info = out
             assert env.observation_space.contains(obs), "step observation not in observation_space"
             assert isinstance(term, (bool, np.bool_)) and isinstance(trunc, (bool, np.bool_)), "flags must be bool"
-            assert "success" in info and isinstance(info["success"], (bool, np.bool_)), "info lacks bool 'success'"
-            assert bool(term) == bool(info["success"]), "terminated must equal success"
+            assert SUCCESS in info and isinstance(info[SUCCESS], (bool, np.bool_)), f"info lacks bool {SUCCESS!r}"
+            assert bool(term) == bool(info[SUCCESS]), f"terminated must equal {SUCCESS}"
         return f"{steps} steps"
 
+    def record_ok():
+        rec = u.protocol_record()
+        assert isinstance(rec, dict) and isinstance(rec.get("max_steps"), int), "protocol_record() lacks int max_steps"
+        state["cap"] = rec["max_steps"]
+        cams = env.observation_space["images"].spaces
+        assert sorted(rec.get("cameras") or []) == sorted(cams), "protocol_record() cameras differ from the observation space"
+        return f"max_steps {rec['max_steps']}"
+
     def truncates():
-        cap = int(getattr(u, "max_steps"))
+        cap = int(state.get("cap") or u.protocol_record()["max_steps"])
         env.reset(seed=seed, options=opts)
         a = np.zeros(env.action_space.shape, dtype=np.float32)
         trunc, n = False, 0
@@ -103,6 +114,7 @@ def check_env(env, seed: int = 0, init_state: int | None = 0, steps: int = 3) ->
         raise AssertionError("a NaN action was accepted")
 
     _run(checks, "spaces", spaces_ok)
+    _run(checks, "protocol_record", record_ok)
     _run(checks, "reset", reset_ok)
     if checks[-1].ok:
         _run(checks, "determinism", deterministic)

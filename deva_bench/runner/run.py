@@ -122,15 +122,18 @@ class Plan:
 
 
 def preflight(protocols: list[SuiteProtocol]) -> None:
-    """Run each suite's ``preflight: "module:func(protocol)"`` check (assets present, simulator
-    importable) before anything is written; skipped where the env runs in another interpreter."""
+    """Before anything is written: each suite's env class (its ``env_entry_point`` must name a
+    SuiteEnv subclass), its old ``preflight:`` key (a known check or a UsageError), then the class's
+    ``preflight`` hook (assets present, simulator importable), skipped where the env runs in
+    another interpreter."""
+    from deva_bench.envs.base import check_preflight_key, suite_env_class
     from deva_bench.envs.subprocess.factory import sim_python_for
-    from deva_bench.registry import load_ref
 
     for p in protocols:
-        ref = p.options.get("preflight")
-        if ref and sim_python_for(p) is None:
-            load_ref(ref)(p)
+        cls = suite_env_class(p)
+        check_preflight_key(p)
+        if sim_python_for(p) is None:
+            cls.preflight(p)
 
 
 def _use_sim_python(path: str | None) -> None:
@@ -191,57 +194,36 @@ def new_run_id(cfg: RunConfig) -> str:
 
 
 def _assets_status(protocols: list[SuiteProtocol]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    if any(p.simulator == "libero" for p in protocols):
-        try:
-            from deva_bench.envs.libero.assets import verified_status
+    """The assets each suite's env class reports (``SuiteEnv.assets_status``), once per class."""
+    from deva_bench.envs.base import suite_env_class
 
-            out["libero"] = verified_status().to_dict()
-        except Exception as e:  # noqa: BLE001 - recorded; env creation will raise the real error
-            out["libero"] = {"ok": False, "status": f"unavailable: {e}"}
+    out: dict[str, Any] = {}
+    seen: set[type] = set()
+    for p in protocols:
+        cls = suite_env_class(p)
+        if cls not in seen:
+            seen.add(cls)
+            out.update(cls.assets_status(p))
     return out
 
 
 def env_kwargs_for(plan: Plan, all_cameras: bool = False) -> dict[str, dict[str, Any]]:
-    """Per suite: the kwargs the env is made with. ``max_steps`` if overridden; ``cameras`` = only
-    those the policy declares (PolicySpec.cameras) where the env takes ``cameras=``, unless
-    ``all_cameras`` (a recorder is on); the fast-render switch where asked (UsageError if the
-    suite's env has none)."""
-    import inspect
+    """Per suite: the kwargs the env is made with, from its env class's ``SuiteEnv.env_kwargs``:
+    ``max_steps`` if overridden; ``cameras`` = only those the policy declares (PolicySpec.cameras),
+    unless ``all_cameras`` (a recorder is on); fast render where asked (UsageError if unsupported)."""
+    from deva_bench.envs.base import suite_env_class
 
-    from deva_bench.registry import load_ref
-
-    out: dict[str, dict[str, Any]] = {}
-    cams = tuple(plan.policy.spec.cameras)
-    for p in plan.protocols:
-        kw: dict[str, Any] = {"max_steps": plan.config.max_steps} if plan.config.max_steps else {}
-        try:
-            params = inspect.signature(load_ref(p.env_entry_point)).parameters
-        except Exception:  # noqa: BLE001 - env creation will report the real problem
-            params = {}
-        if cams and not all_cameras and "cameras" in params:
-            kw["cameras"] = cams
-        if plan.config.fast_render:
-            if "fast_render" in params:
-                kw["fast_render"] = True
-            elif "render_quality" in params:
-                kw["render_quality"] = "fast"
-            else:
-                raise UsageError(f"--fast-render is not supported by suite {p.name!r}")
-        out[p.name] = kw
-    return out
+    cams = None if all_cameras else (tuple(plan.policy.spec.cameras) or None)
+    return {p.name: suite_env_class(p).env_kwargs(p, cameras=cams, fast_render=plan.config.fast_render,
+                                                  max_steps=plan.config.max_steps)
+            for p in plan.protocols}
 
 
 def execution_record(plan: Plan, exe: ExecConfig, env_kwargs: dict) -> dict[str, Any]:
     """The manifest's ``execution`` section: backend, workers, resets, rendering."""
-    resets = {}
-    for p in plan.protocols:
-        if p.simulator == "libero":
-            hard = bool(p.options.get("hard_reset", True))
-            resets[p.name] = ("hard (LIBERO hard_reset=True: the MuJoCo model is rebuilt each reset)" if hard
-                              else "soft (hard_reset=False: the model is kept, state reset)")
-        else:
-            resets[p.name] = "env.reset() each episode (simulator default)"
+    from deva_bench.envs.base import suite_env_class
+
+    resets = {p.name: suite_env_class(p).reset_description(p) for p in plan.protocols}
     return {**exe.to_dict(),
             "env_reuse": "one env per task and worker, reused across its episodes; a fresh env after an error",
             "resets": resets, "env_kwargs": env_kwargs, "fast_render": plan.config.fast_render,

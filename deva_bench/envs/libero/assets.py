@@ -123,8 +123,3 @@ def require_assets() -> AssetReport:
         names = (rep.missing + rep.mismatched)[:5]
         raise AssetError(f"LIBERO assets at {rep.root}: {rep.status()} (e.g. {', '.join(names)}); {FIX_HINT}")
     return rep
-
-
-def preflight(protocol) -> None:
-    """Suite preflight hook (``preflight:`` in suites/libero.yaml): verified assets or AssetError."""
-    require_assets()

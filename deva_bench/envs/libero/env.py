@@ -11,77 +11,90 @@
 """
 from __future__ import annotations
 
-import string
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
+from deva_bench.envs.base import TEXT_CHARSET, SuiteEnv
+from deva_bench.envs.keys import EPISODE_METRICS
 from deva_bench.envs.libero.loader import (import_libero, instruction_from_task_name, load_init_states,
                                            task_files)
 from deva_bench.envs.libero.state import proprio_state
-from deva_bench.envs.common import checked_action, suite_task
 from deva_bench.errors import UsageError
 
 ORIENTATIONS = {"openpi": "raw[::-1, ::-1] (openpi / OpenVLA; upright, mirrored left-right)",
                 "upright": "raw[::-1] (upright, not mirrored)"}
-TEXT_CHARSET = string.ascii_letters + string.digits + string.punctuation + " "
+__all__ = ["LiberoEnv", "ORIENTATIONS", "TEXT_CHARSET"]
 
 
-class LiberoEnv(gym.Env):
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+class LiberoEnv(SuiteEnv):
     SIMULATOR = "libero"  # the suites this class serves (``simulator:`` in their suite file)
+    FAST_RENDER = True
 
     def __init__(self, suite: str = "libero_spatial", task: int = 0, resolution: tuple[int, int] | None = None,
                  cameras: tuple[str, ...] | None = None, max_steps: int | None = None,
                  render_mode: str | None = "rgb_array", quat_convention: str | None = None,
                  fast_render: bool = False, skip_settle_render: bool = True):
-        proto, self.task_index, self.task_name = suite_task(suite, task, self.SIMULATOR)
-        self.protocol = proto
-        bddl, init_states, self.instruction = self._task_source()
-        self.max_steps = int(max_steps or self._default_max_steps())
-        h, w = (int(x) for x in (resolution or proto.resolution))
-        self.cameras = tuple(cameras or proto.cameras)
+        # fast_render: no shadows/reflections/multisampling (changes images);
+        # skip_settle_render: bit-identical first observation, ~2x faster reset
+        self._setup(suite, task, resolution=resolution, cameras=cameras or None, max_steps=max_steps,
+                    render_mode=render_mode, fast_render=fast_render)
+        proto = self.protocol
+        self.skip_settle_render = bool(skip_settle_render)
+        bddl, init_states = self._bddl, self._init_states_file
         self.quat_convention = quat_convention or proto.options.get("quat_convention", "robosuite")
-        self.render_mode = render_mode
-        self.fast_render = bool(fast_render)                # no shadows/reflections/multisampling (changes images)
-        self.skip_settle_render = bool(skip_settle_render)  # bit-identical first observation, ~2x faster reset
         self._orientation = str(proto.options.get("image_orientation", "openpi"))
         if self._orientation not in ORIENTATIONS:
             raise UsageError(f"suite {proto.name}: image_orientation {self._orientation!r} not in {sorted(ORIENTATIONS)}")
         self.init_states = load_init_states(str(init_states))
         wrapper = import_libero()
         self.sim = wrapper.OffScreenRenderEnv(
-            bddl_file_name=str(bddl), camera_heights=h, camera_widths=w, camera_names=list(self.cameras),
+            bddl_file_name=str(bddl), camera_heights=self.height, camera_widths=self.width,
+            camera_names=list(self.cameras),
             control_freq=int(proto.options.get("control_freq", 20)),
             controller=str(proto.options.get("controller", "OSC_POSE")),
-            hard_reset=bool(proto.options.get("hard_reset", True)))
-        self.observation_space = spaces.Dict({
-            "images": spaces.Dict({c: spaces.Box(0, 255, (h, w, 3), np.uint8) for c in self.cameras}),
-            "state": spaces.Box(-np.inf, np.inf, (8,), np.float64),
-            "instruction": spaces.Text(max_length=512, min_length=1, charset=TEXT_CHARSET),
-        })
-        self.action_space = spaces.Box(-1.0, 1.0, (proto.action_dim,), np.float32)
-        self._settle_action = np.asarray(proto.settle_action, dtype=np.float64)
-        self._steps = 0
+            hard_reset=self._hard_reset(proto))
+        self._make_spaces(8)
         self._best_goal_fraction = 0.0
-        self._last_raw: dict | None = None
         self.init_state_index: int | None = None
+
+    def _load_task(self) -> None:
+        self._bddl, self._init_states_file, self.instruction = self._task_source()
 
     def _task_source(self) -> tuple[Path, Path, str]:
         """(bddl file, init-states file, instruction) of this task; subclasses load other variants."""
         files = task_files(self.protocol.name, self.task_name)
         return files.bddl, files.init_states, instruction_from_task_name(self.task_name)
 
-    def _default_max_steps(self) -> int:
-        return self.protocol.max_steps
+    # -- class-level hooks -----------------------------------------------------------------------
+    @staticmethod
+    def _hard_reset(protocol) -> bool:
+        return bool(protocol.options.get("hard_reset", True))
 
-    # -- gymnasium API -------------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
-        options = options or {}
+    @classmethod
+    def preflight(cls, protocol) -> None:
+        """Verified LIBERO assets, or an AssetError naming the bad files and the fix."""
+        from deva_bench.envs.libero.assets import require_assets
+
+        require_assets()
+
+    @classmethod
+    def assets_status(cls, protocol) -> dict[str, Any]:
+        try:
+            from deva_bench.envs.libero.assets import verified_status
+
+            return {"libero": verified_status().to_dict()}
+        except Exception as e:  # noqa: BLE001 - recorded; env creation will raise the real error
+            return {"libero": {"ok": False, "status": f"unavailable: {e}"}}
+
+    @classmethod
+    def reset_description(cls, protocol) -> str:
+        return ("hard (LIBERO hard_reset=True: the MuJoCo model is rebuilt each reset)" if cls._hard_reset(protocol)
+                else "soft (hard_reset=False: the model is kept, state reset)")
+
+    # -- episode ---------------------------------------------------------------------------------
+    def _start_episode(self, seed, options):
         if seed is not None:
             self.sim.seed(int(seed))  # LIBERO: np.random.seed(seed), as openpi / OpenVLA do
         idx = options.get("init_state")
@@ -94,23 +107,24 @@ class LiberoEnv(gym.Env):
         self.sim.reset()
         if self.fast_render:
             self._apply_fast_render()  # after every reset: a hard reset rebuilds the model and its renderer
-        raw = self._settle(idx)
-        self._steps = 0
         self._best_goal_fraction = 0.0
-        self._last_raw = raw
-        return self._observation(raw), self._info(success=False)
+        return lambda: self.sim.set_init_state(self.init_states[idx])
 
-    def step(self, action):
-        a = checked_action(action, self.action_space.shape)
-        raw, _reward, done, _ = self.sim.step(a)
-        self._steps += 1
-        self._last_raw = raw
+    def _sim_step(self, action):
+        raw, _reward, done, _ = self.sim.step(action)
+        return raw, done
+
+    def _outcome(self, done):
         success = bool(done)
-        truncated = (not success) and self._steps >= self.max_steps
         info = self._info(success)
         self._best_goal_fraction = max(self._best_goal_fraction, 1.0 if success else self.goal_fraction())
-        info["episode_metrics"] = {"goal_credit": self._best_goal_fraction}
-        return self._observation(raw), float(success), success, truncated, info
+        info[EPISODE_METRICS] = {"goal_credit": self._best_goal_fraction}
+        return float(success), success, info
+
+    def _cameras_off(self, enabled: bool):
+        from deva_bench.envs.robosuite_cameras import cameras_off
+
+        return cameras_off(self.sim.env, enabled)
 
     def goal_fraction(self) -> float:
         """Fraction of the task's BDDL goal predicates that hold now (LIBERO partial credit)."""
@@ -126,53 +140,16 @@ class LiberoEnv(gym.Env):
         self._last_raw = raw
         return self._observation(raw)
 
-    def render(self):
-        if self._last_raw is None:
-            return None
-        return self._image(self._last_raw, self.cameras[0])
-
-    def close(self):
-        sim = getattr(self, "sim", None)
-        if sim is not None:
-            try:
-                sim.close()
-            finally:
-                self.sim = None
-
-    # -- helpers -------------------------------------------------------------------------------
+    # -- helpers ---------------------------------------------------------------------------------
     def _image(self, raw: dict, cam: str) -> np.ndarray:
         img = raw[f"{cam}_image"]
         return np.ascontiguousarray(img[::-1, ::-1] if self._orientation == "openpi" else img[::-1])
 
-    def _observation(self, raw: dict) -> dict[str, Any]:
-        return {"images": {c: self._image(raw, c) for c in self.cameras},
-                "state": proprio_state(raw, self.quat_convention),
-                "instruction": self.instruction}
+    def _state(self, raw: dict) -> np.ndarray:
+        return proprio_state(raw, self.quat_convention)
 
-    def _info(self, success: bool) -> dict[str, Any]:
-        return {"success": bool(success), "steps": self._steps, "task_name": self.task_name,
-                "init_state": self.init_state_index}
-
-    def _settle(self, idx: int) -> dict:
-        """``set_init_state`` then the settle steps. With ``skip_settle_render`` the camera
-        sensors return blanks until the last settle step (their sampling clocks run as usual), so
-        the first observation is bit-identical to rendering every settle step, minus the renders."""
-        n = self.protocol.settle_steps
-        env = self.sim.env
-        cams = [name for name, ob in env._observables.items() if ob.modality == "image"] if self.skip_settle_render else []
-        saved = {name: env._observables[name]._sensor for name in cams}
-        try:
-            for name in cams if n > 0 else []:
-                env._observables[name]._sensor = _blank_sensor(saved[name], env._observables[name].obs)
-            raw = self.sim.set_init_state(self.init_states[idx])
-            for _ in range(max(n - 1, 0)):
-                raw, _, _, _ = self.sim.step(self._settle_action.copy())
-        finally:
-            for name, sensor in saved.items():
-                env._observables[name]._sensor = sensor
-        if n > 0:
-            raw, _, _, _ = self.sim.step(self._settle_action.copy())
-        return raw
+    def _info(self, success: bool, **extra: Any) -> dict[str, Any]:
+        return super()._info(success, init_state=self.init_state_index, **extra)
 
     def _apply_fast_render(self) -> None:
         import mujoco
@@ -190,24 +167,11 @@ class LiberoEnv(gym.Env):
         """Evaluate the task's goal predicate on the current sim state."""
         return bool(self.sim.check_success())
 
-    def protocol_record(self) -> dict[str, Any]:
-        """What this env does, for the run manifest."""
-        return {"max_steps": self.max_steps, "settle_steps": self.protocol.settle_steps,
-                "settle_action": list(self.protocol.settle_action), "cameras": list(self.cameras),
+    def _protocol_details(self) -> dict[str, Any]:
+        return {"settle_action": list(self.protocol.settle_action),
                 "image_orientation": f"{self._orientation}: {ORIENTATIONS[self._orientation]}",
                 "quat_convention": self.quat_convention, "seeding": "env.seed(seed) at every reset",
                 "action_clipping": "none in deva-bench (robosuite's OSC controller clips to [-1, 1])",
                 "fast_render": self.fast_render,
                 "settle_render": "skipped (camera sensors blank until the last settle step; first observation "
                                  "bit-identical)" if self.skip_settle_render else "every settle step rendered"}
-
-
-def _blank_sensor(sensor, value):
-    """A stand-in camera sensor returning zeros shaped like ``value`` (same modality tag)."""
-    blank = np.zeros_like(np.asarray(value))
-
-    def sensor_fn(obs_cache):
-        return blank
-
-    sensor_fn.__modality__ = sensor.__modality__
-    return sensor_fn

@@ -16,7 +16,7 @@ from deva_bench.envs.libero_plus.camera import apply_camera
 from deva_bench.envs.libero_plus.noise import corrupt
 from deva_bench.errors import UsageError
 
-MISSING = {"light": "LIBERO-Plus light scene XMLs (not on PyPI)",
+MISSING = {"lighting": "LIBERO-Plus light scene XMLs (not on PyPI)",
            "background": "LIBERO-Plus table/background textures (not on PyPI)",
            "layout": "LIBERO-Plus new-object assets and scene code (not reproduced on hf-libero)",
            "robot_init": "LIBERO-Plus's 500 alternative Panda robot classes (not reproduced on hf-libero)"}
@@ -66,15 +66,20 @@ class LiberoPlusEnv(LiberoEnv):
             out["implementation"] = "deva-bench numpy/scipy re-implementation (not LIBERO-Plus's wand/skimage pixels)"
         return out
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        obs, info = super().reset(seed=seed, options=options)
-        info["episode_extra"] = {"perturbation": self.perturbation()}
-        return obs, info
+    @classmethod
+    def preflight(cls, protocol) -> None:
+        """The liberoplus package (UsageError naming the install) and LIBERO's verified assets."""
+        catalog.package_root()
+        super().preflight(protocol)
 
-    def _settle(self, idx: int) -> dict:
+    def _episode_extra(self) -> dict[str, Any]:
+        return {"perturbation": self.perturbation()}
+
+    def _start_episode(self, seed, options):
+        start = super()._start_episode(seed, options)
         if self.variant.axis == "camera":  # hard reset rebuilt the model: move the camera before any render
             self._camera_pose = apply_camera(self.sim.env.sim.model, "agentview", self.variant.params)
-        return super()._settle(idx)
+        return start
 
     def _observation(self, raw: dict) -> dict[str, Any]:
         obs = super()._observation(raw)

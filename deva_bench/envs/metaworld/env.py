@@ -14,36 +14,34 @@
 """
 from __future__ import annotations
 
-import string
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from deva_bench.envs.base import TEXT_CHARSET, SuiteEnv
 from deva_bench.envs.metaworld.goals import env_class, goal_tasks
-from deva_bench.envs.common import checked_action, suite_task
 from deva_bench.errors import UsageError
 
-TEXT_CHARSET = string.ascii_letters + string.digits + string.punctuation + " "
 SIM_OBS_DIM = 39
+__all__ = ["MetaWorldEnv", "SIM_OBS_DIM", "TEXT_CHARSET"]
 
 
-class MetaWorldEnv(gym.Env):
+class MetaWorldEnv(SuiteEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 80}
+    SIMULATOR = "metaworld"
+    FAST_RENDER = True  # fast_render=True means render_quality "fast"
 
     def __init__(self, suite: str = "metaworld_mt10", task: int = 0, resolution: tuple[int, int] | None = None,
                  cameras: tuple[str, ...] | None = None, max_steps: int | None = None,
-                 render_mode: str | None = "rgb_array", render_quality: str | None = None):
-        proto, self.task_index, self.task_name = suite_task(suite, task, "metaworld")
-        self.protocol = proto
+                 render_mode: str | None = "rgb_array", render_quality: str | None = None,
+                 fast_render: bool = False):
+        self._setup(suite, task, resolution=resolution, cameras=cameras, max_steps=max_steps,
+                    render_mode=render_mode, fast_render=fast_render)
+        proto = self.protocol
         self.instruction = str(proto.options.get("instructions", {}).get(self.task_name, self.task_name))
-        self.max_steps = int(max_steps or proto.max_steps)
-        self.height, self.width = (int(x) for x in (resolution or proto.resolution))
-        self.cameras = tuple(proto.cameras if cameras is None else cameras)
-        self.render_quality = str(render_quality or proto.options.get("render_quality", "fast"))
+        self.render_quality = "fast" if fast_render else str(render_quality or proto.options.get("render_quality", "fast"))
         self.goal_set = str(proto.options.get("goal_set", "mt1"))
-        self.render_mode = render_mode
         self.sim = env_class(self.task_name)()  # the raw Meta-World env (SawyerXYZEnv)
         # deva-bench enforces the cap itself; Meta-World raises past its own max_path_length.
         self.sim.max_path_length = max(int(self.sim.max_path_length), self.max_steps)
@@ -52,24 +50,13 @@ class MetaWorldEnv(gym.Env):
         if unknown:
             raise UsageError(f"{self.task_name}: unknown camera(s) {unknown}; valid {sorted(names)}")
         self.n_goals = int(proto.options.get("init_states_per_task", 50))
-        self.observation_space = spaces.Dict({
-            "images": spaces.Dict({c: spaces.Box(0, 255, (self.height, self.width, 3), np.uint8)
-                                   for c in self.cameras}),
-            "state": spaces.Box(-np.inf, np.inf, (4,), np.float64),
-            "instruction": spaces.Text(max_length=512, min_length=1, charset=TEXT_CHARSET),
-            "sim_obs": spaces.Box(-np.inf, np.inf, (SIM_OBS_DIM,), np.float64),
-        })
-        self.action_space = spaces.Box(-1.0, 1.0, (proto.action_dim,), np.float32)
+        self._make_spaces(4, sim_obs=spaces.Box(-np.inf, np.inf, (SIM_OBS_DIM,), np.float64))
         self._renderer = None
-        self._steps = 0
-        self._raw_obs: np.ndarray | None = None
         self.init_state_index: int | None = None
         self.goal_seed: int | None = None
 
-    # -- gymnasium API -------------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
-        options = options or {}
+    # -- episode ---------------------------------------------------------------------------------
+    def _start_episode(self, seed, options):
         goal_seed = int(seed) if seed is not None else (self.goal_seed if self.goal_seed is not None else 0)
         idx = options.get("init_state")
         if idx is None:
@@ -80,22 +67,24 @@ class MetaWorldEnv(gym.Env):
         tasks = goal_tasks(self.task_name, goal_seed, self.goal_set)
         self.sim.set_task(tasks[idx])
         self.sim.seed(goal_seed)
-        raw, _ = self.sim.reset()
-        self.goal_seed, self.init_state_index, self._steps = goal_seed, idx, 0
-        self._raw_obs = raw
-        info = self._info(False, {})
-        info["episode_extra"] = {"goal_seed": goal_seed, "goal_index": idx,
-                                 "goal_pos": [float(x) for x in self.sim._get_pos_goal()]}
-        return self._observation(raw), info
+        self.goal_seed, self.init_state_index = goal_seed, idx
+        return lambda: self.sim.reset()[0]
 
-    def step(self, action):
-        a = checked_action(action, self.action_space.shape)
-        raw, reward, _term, _trunc, mw_info = self.sim.step(np.clip(a, -1.0, 1.0))
-        self._steps += 1
-        self._raw_obs = raw
+    def _episode_extra(self) -> dict[str, Any]:
+        return {"goal_seed": self.goal_seed, "goal_index": self.init_state_index,
+                "goal_pos": [float(x) for x in self.sim._get_pos_goal()]}
+
+    def _sim_step(self, action):
+        raw, reward, _term, _trunc, mw_info = self.sim.step(np.clip(action, -1.0, 1.0))
+        return raw, (reward, mw_info)
+
+    def _outcome(self, result):
+        reward, mw_info = result
         success = bool(mw_info.get("success", 0.0))
-        truncated = (not success) and self._steps >= self.max_steps
-        return self._observation(raw), float(reward), success, truncated, self._info(success, mw_info)
+        return float(reward), success, self._info(success, mw_info)
+
+    def _reset_info(self, raw):
+        return self._info(False, {})
 
     def render(self):
         return self.render_camera(self.cameras[0] if self.cameras else "corner2")
@@ -104,12 +93,9 @@ class MetaWorldEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-        sim = getattr(self, "sim", None)
-        if sim is not None:
-            sim.close()
-            self.sim = None
+        super().close()
 
-    # -- helpers -------------------------------------------------------------------------------
+    # -- helpers ---------------------------------------------------------------------------------
     def render_camera(self, camera: str) -> np.ndarray:
         """An upright image of one camera at the env's resolution (renderer made on first use)."""
         if self._renderer is None:
@@ -120,28 +106,29 @@ class MetaWorldEnv(gym.Env):
 
     def sim_observation(self) -> np.ndarray:
         """Meta-World's 39-dim observation with the goal position filled in."""
-        obs = np.array(self._raw_obs, dtype=np.float64)
+        obs = np.array(self._last_raw, dtype=np.float64)
         obs[-3:] = self.sim._get_pos_goal()
         return obs
 
-    def _observation(self, raw: np.ndarray) -> dict[str, Any]:
-        return {"images": {c: self.render_camera(c) for c in self.cameras},
-                "state": np.asarray(raw[:4], dtype=np.float64).copy(),
-                "instruction": self.instruction,
-                "sim_obs": self.sim_observation()}
+    def _image(self, raw, camera: str) -> np.ndarray:
+        return self.render_camera(camera)
 
-    def _info(self, success: bool, mw_info: dict) -> dict[str, Any]:
-        info = {k: float(v) for k, v in mw_info.items() if k != "success" and np.isscalar(v)}
-        info.update({"success": bool(success), "steps": self._steps, "task_name": self.task_name,
-                     "init_state": self.init_state_index})
+    def _state(self, raw) -> np.ndarray:
+        return np.asarray(raw[:4], dtype=np.float64).copy()
+
+    def _observation(self, raw: np.ndarray) -> dict[str, Any]:
+        return {**super()._observation(raw), "sim_obs": self.sim_observation()}
+
+    def _info(self, success: bool, mw_info: dict | None = None) -> dict[str, Any]:
+        info = {k: float(v) for k, v in (mw_info or {}).items() if k != "success" and np.isscalar(v)}
+        info.update(super()._info(success, init_state=self.init_state_index))
         return info
 
-    def protocol_record(self) -> dict[str, Any]:
-        """What this env does, for the run manifest."""
+    def _protocol_details(self) -> dict[str, Any]:
         import metaworld
         import mujoco
 
-        return {"max_steps": self.max_steps, "cameras": list(self.cameras), "resolution": [self.height, self.width],
+        return {"resolution": [self.height, self.width],
                 "render_quality": self.render_quality, "goal_set": self.goal_set,
                 "image_orientation": "corner* cameras flipped [::-1, ::-1]; others as rendered",
                 "seeding": "goal set of MT1/ML1(env_name, seed); episode i -> goal i; env.unwrapped.seed(seed)",

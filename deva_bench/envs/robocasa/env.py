@@ -15,12 +15,10 @@ from __future__ import annotations
 import string
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
+from deva_bench.envs.base import SuiteEnv
 from deva_bench.envs.robocasa import protocol as rc
-from deva_bench.envs.common import suite_task
 from deva_bench.errors import UsageError
 
 TEXT_CHARSET = string.printable
@@ -41,88 +39,74 @@ def import_robocasa():
     return robosuite
 
 
-def preflight(protocol) -> None:
-    """Suite preflight hook: RoboCasa importable here, else the one-line install hint (exit 2)."""
-    import_robocasa()
-
-
-class RoboCasaEnv(gym.Env):
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+class RoboCasaEnv(SuiteEnv):
+    SIMULATOR = "robocasa"
+    TEXT_CHARSET = TEXT_CHARSET
+    SELECTABLE_CAMERAS = False  # robosuite.make gets the suite's cameras
 
     def __init__(self, suite: str = "robocasa", task: int = 0, resolution: tuple[int, int] | None = None,
                  max_steps: int | None = None, render_mode: str | None = "rgb_array"):
-        proto, _, _ = suite_task(suite, task, "robocasa")
+        self._setup(suite, task, resolution=resolution, max_steps=max_steps, render_mode=render_mode)
         robosuite = import_robocasa()
-        self.protocol, self.task_index = proto, int(task)
-        self.task_name = proto.tasks[self.task_index]
-        self.max_steps = int(max_steps or rc.horizon(proto, self.task_index))
-        self.resolution = tuple(int(x) for x in (resolution or proto.resolution))
-        self.cameras = tuple(proto.cameras)
-        self.render_mode = render_mode
+        proto = self.protocol
         from robosuite.controllers import load_composite_controller_config
 
         kwargs = rc.env_kwargs(proto, rc.scene_for_episode(proto, 0), 0, self.resolution)
         kwargs["controller_configs"] = load_composite_controller_config(robot=kwargs["robots"])
         self.sim = robosuite.make(env_name=self.task_name, **kwargs)
-        h, w = self.resolution
-        self.observation_space = spaces.Dict({
-            "images": spaces.Dict({c: spaces.Box(0, 255, (h, w, 3), np.uint8) for c in self.cameras}),
-            "state": spaces.Box(-np.inf, np.inf, (9,), np.float64),
-            "instruction": spaces.Text(max_length=512, min_length=1, charset=TEXT_CHARSET),
-        })
-        self.action_space = spaces.Box(-1.0, 1.0, (proto.action_dim,), np.float32)
-        self._settle = np.asarray(proto.settle_action, dtype=np.float64)
-        self._steps, self._raw, self.scene, self.instruction = 0, None, None, ""
+        self._make_spaces(9)
+        self.scene, self.instruction = None, ""
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
-        key = (options or {}).get("episode_key") or {}
+    @classmethod
+    def preflight(cls, protocol) -> None:
+        """RoboCasa importable here, else the one-line install hint (exit 2)."""
+        import_robocasa()
+
+    def _default_max_steps(self) -> int:
+        return rc.horizon(self.protocol, self.task_index)
+
+    def _start_episode(self, seed, options):
+        key = options.get("episode_key") or {}
         episode, s = int(key.get("episode", 0)), int(seed if seed is not None else key.get("seed", 0))
         self.scene = rc.scene_for_episode(self.protocol, episode)
         self.sim.layout_and_style_ids = [self.scene]
         self.sim.rng = np.random.default_rng(rc.episode_seed(s, self.task_index, episode))
-        raw = self.sim.reset()
-        for _ in range(self.protocol.settle_steps):
-            raw, _, _, _ = self.sim.step(self._settle.copy())
-        self.instruction = str(self.sim.get_ep_meta().get("lang", self.task_name))
-        self._steps, self._raw = 0, raw
-        info = self._info(False)
-        info["episode_extra"] = {"layout_id": self.scene[0], "style_id": self.scene[1]}
-        return self._observation(raw), info
+        return self.sim.reset
 
-    def step(self, action):
+    def _reset_info(self, raw):
+        self.instruction = str(self.sim.get_ep_meta().get("lang", self.task_name))
+        return self._info(False)
+
+    def _episode_extra(self) -> dict[str, Any]:
+        return {"layout_id": self.scene[0], "style_id": self.scene[1]}
+
+    def _action(self, action) -> np.ndarray:
         a = rc.pad_action(self.protocol, action)
         if not np.all(np.isfinite(a)):
             raise ValueError("action contains NaN or inf")
-        raw, _r, _d, _ = self.sim.step(a)
-        self._steps += 1
-        self._raw = raw
+        return a
+
+    def _sim_step(self, action):
+        raw, _r, _d, _ = self.sim.step(action)
+        return raw, None
+
+    def _outcome(self, _result):
         success = bool(self.sim._check_success())
-        truncated = (not success) and self._steps >= self.max_steps
-        return self._observation(raw), float(success), success, truncated, self._info(success)
+        return float(success), success, self._info(success)
 
-    def render(self):
-        return None if self._raw is None else self._observation(self._raw)["images"][self.cameras[0]]
+    def _image(self, raw: dict, cam: str) -> np.ndarray:
+        return np.ascontiguousarray(raw[f"{cam}_image"][::-1])
 
-    def close(self):
-        if getattr(self, "sim", None) is not None:
-            self.sim.close()
-            self.sim = None
+    def _state(self, raw: dict) -> np.ndarray:
+        return np.concatenate([raw["robot0_base_to_eef_pos"], raw["robot0_base_to_eef_quat"],
+                               raw["robot0_gripper_qpos"]]).astype(np.float64)
 
-    def _observation(self, raw: dict) -> dict[str, Any]:
-        state = np.concatenate([raw["robot0_base_to_eef_pos"], raw["robot0_base_to_eef_quat"],
-                                raw["robot0_gripper_qpos"]]).astype(np.float64)
-        return {"images": {c: np.ascontiguousarray(raw[f"{c}_image"][::-1]) for c in self.cameras},
-                "state": state, "instruction": self.instruction}
+    def _info(self, success: bool, **extra: Any) -> dict[str, Any]:
+        return super()._info(success, scene=list(self.scene) if self.scene else None, **extra)
 
-    def _info(self, success: bool) -> dict[str, Any]:
-        return {"success": bool(success), "steps": self._steps, "task_name": self.task_name,
-                "scene": list(self.scene) if self.scene else None}
-
-    def protocol_record(self) -> dict[str, Any]:
+    def _protocol_details(self) -> dict[str, Any]:
         import robosuite
 
-        return {"max_steps": self.max_steps, "settle_steps": self.protocol.settle_steps,
-                "cameras": list(self.cameras), "scene_assignment": "scenes[episode % 5]",
+        return {"scene_assignment": "scenes[episode % 5]",
                 "episode_seed": "SeedSequence([seed, task, episode])", "robosuite": robosuite.__version__,
                 "image_orientation": "flipped vertically ([::-1])"}

@@ -2,7 +2,8 @@
 
 The interpreter is, first found: the ``sim_python`` keyword, ``$DEVA_SIM_PYTHON_<SUITE>`` (suite name
 upper-cased), ``$DEVA_SIM_PYTHON``, the suite file's ``python:`` key (``~`` and ``$VARS`` expanded). None
-of them set: the env class from ``env_entry_point`` is created here.
+of them set: the env class from ``env_entry_point`` (a SuiteEnv subclass, checked by
+:func:`deva_bench.envs.base.suite_env_class`) is created here.
 """
 from __future__ import annotations
 
@@ -10,7 +11,6 @@ import os
 from typing import Any
 
 from deva_bench.protocol import SuiteProtocol, load_suite
-from deva_bench.registry import load_ref
 
 
 def sim_python_for(protocol: SuiteProtocol, explicit: str | None = None) -> str | None:
@@ -27,7 +27,9 @@ def make_suite_env(suite: str, task: int = 0, sim_python: str | None = None, **k
     proto = load_suite(suite)
     python = sim_python_for(proto, sim_python)
     if python is None:
-        return load_ref(proto.env_entry_point)(suite=proto.name, task=task, **kwargs)
+        from deva_bench.envs.base import suite_env_class
+
+        return suite_env_class(proto)(suite=proto.name, task=task, **kwargs)
     from deva_bench.envs.subprocess.client import SubprocessEnv
 
     return SubprocessEnv(proto.name, task, python=python, env_kwargs=kwargs)

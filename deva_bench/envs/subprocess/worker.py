@@ -59,16 +59,15 @@ class Worker:
         raise ValueError(f"unknown command {cmd!r}: valid make, reset, step, render, ping, close")
 
     def _make(self, req: dict[str, Any]) -> dict[str, Any]:
+        from deva_bench.envs.base import suite_env_class
         from deva_bench.envs.subprocess.spaces import describe
         from deva_bench.protocol import load_suite
-        from deva_bench.registry import load_ref
 
         proto = load_suite(req["suite"])
-        cls = load_ref(proto.env_entry_point)
+        cls = suite_env_class(proto)
         self.env = cls(suite=proto.name, task=int(req.get("task", 0)), **(req.get("kwargs") or {}))
-        record = getattr(self.env, "protocol_record", None)
         return {"ok": True, "observation_space": describe(self.env.observation_space),
-                "action_space": describe(self.env.action_space), "protocol_record": record() if record else {},
+                "action_space": describe(self.env.action_space), "protocol_record": self.env.protocol_record(),
                 "versions": _versions()}
 
 
