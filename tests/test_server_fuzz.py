@@ -2,11 +2,17 @@
 
 A real `deva-bench serve --policy zero --mapping openpi_libero` process is sent over 1,000 malformed
 frames (random bytes, truncated msgpack, wrong types, huge containers, deep nesting, NaN/inf keys and
-episode fields, mapping collisions, text frames and the issue's 31 MiB frame of empty maps among
-six ~31 MiB frames) by three loopback clients, while a well-behaved `RemotePolicy` in a separate
-process keeps stepping. Asserted: every bad frame got a text frame and a 1003/1009 close (never 1011,
-never a bare close), the good client's p99 round trip stayed under 50 ms (before the fix: a 12 s
-freeze), and the server's peak RSS grew by less than 200 MB (before: 2.35 GB).
+episode fields, mapping collisions, text frames, and six ~31 MiB frames, the issue's map of empty
+maps first, plus one over the 32 MiB limit) by three loopback clients (200 frames/s together, at
+nice 10 so that their own CPU does not count as the server's latency, for at least 8 s), while a
+well-behaved `RemotePolicy` in a separate process keeps stepping (>= 1,000 requests measured during
+the fuzz, after a quiet phase reported for comparison).
+
+Asserted: every bad frame got a text frame and a 1003/1009 close (never 1011, never a bare close);
+the good client's p99 round trip stayed under 50 ms and its slowest request under 1 s (before the
+fix: 14.5 s; a p99 alone misses a freeze, during which few requests are made); the server's peak RSS
+(VmHWM) grew by less than 200 MB (before: +2.3 GB); it logged no traceback. The measured numbers are
+printed (run with `-s`); see docs/remote.md.
 """
 import json
 import os
@@ -28,7 +34,7 @@ from deva_bench.policy.remote import codec
 
 MIN_BAD_FRAMES, MIN_GOOD_REQUESTS = 1000, 1000
 QUIET_S, MIN_FUZZ_S, MAX_FUZZ_S = 2.0, 8.0, 40.0
-FUZZERS, FUZZ_RATE = 3, 200.0  # loopback clients, bad frames per second (all together)
+FUZZERS, FUZZ_RATE, FUZZ_NICE = 3, 200.0, 10  # loopback clients, bad frames per second (together), their nice
 P99_LIMIT_MS, MAX_STALL_MS, RSS_LIMIT_MB = 50.0, 1000.0, 200.0
 HUGE = 31 * 2**20
 ALLOWED_CLOSES = {1003, 1009}
@@ -97,13 +103,14 @@ def small_frames(rng):
     for _ in range(60):  # text frames
         frames.append(("text", "".join(map(chr, rng.integers(32, 0x2FFF, int(rng.integers(0, 300)))))))
     bad_values = [None, 1, -1.5, float("nan"), float("inf"), "x", b"x", [], [1, 2], {}, {"a": 1}, True,
-                  nd("|O", [1], b"x"), nd("<c16", [1], b"x" * 16), nd("V8", [1], b"x" * 8), nd("M8[s]", [1], b"x" * 8),
+                  nd("|O", [1], b"x"), nd("<c16", [1], b"x" * 16), nd("V8", [1], b"x" * 8),
+                  nd("M8[s]", [1], b"x" * 8),
                   nd("nope", [1], b"x"), nd(123, [1], b"x"), nd("<f8" * 10, [1], b"x"), nd("|u1", [3, 3], b"x" * 10),
                   nd("|u1", [-1], b"x"), nd("|u1", "3", b"xxx"), nd("|u1", [True], b"x"), nd("|u1", [1] * 40, b"x"),
                   nd("|u1", [2], "xx"), nd("|u1", [2**62, 2**62], b"x"), np.zeros((8, 8), np.uint8),
                   np.zeros((8, 8, 3), np.float32), np.zeros((2, 2, 2, 3), np.uint8), np.array(["a", "b"]),
-                  {b"__npgeneric__": True, b"data": 1000, b"dtype": "|i1"}, {b"__npgeneric__": True, b"data": "x", b"dtype": "<f4"},
-                  {b"__npgeneric__": True, b"dtype": "<f4"}]
+                  {b"__npgeneric__": True, b"data": 1000, b"dtype": "|i1"},
+                  {b"__npgeneric__": True, b"data": "x", b"dtype": "<f4"}, {b"__npgeneric__": True, b"dtype": "<f4"}]
     for key in ("observation/image", "observation/wrist_image", "observation/state", "prompt"):
         for v in bad_values:  # wrong types in every mapped key
             if not (key == "prompt" and isinstance(v, str)):
@@ -112,16 +119,18 @@ def small_frames(rng):
         frames.append(("not a map", msgpack.packb(top)))
     for bad in (float("nan"), float("inf"), float("-inf"), 1e308 * 10, "x", None, [1], {}, True, 1.5):
         for field in ("task", "seed", "episode"):  # NaN/inf and wrong types in the episode key
-            frames.append((f"episode {field}", codec.packb({**good_wire(), "__deva_episode__": episode(**{field: bad})})))
-    for ep in ([1], "x", {}, episode(suite=3), episode(extra=[1]), episode(extra={"a": {"b": 1}}), episode(extra={1: 2}),
-               episode(extra={"a": [1, 2]}), episode(task_name=None), {k: v for k, v in episode().items() if k != "seed"}):
+            wire = {**good_wire(), "__deva_episode__": episode(**{field: bad})}
+            frames.append((f"episode {field}", codec.packb(wire)))
+    for ep in ([1], "x", {}, episode(suite=3), episode(extra=[1]), episode(extra={"a": {"b": 1}}),
+               episode(extra={1: 2}), episode(extra={"a": [1, 2]}), episode(task_name=None),
+               {k: v for k, v in episode().items() if k != "seed"}):
         frames.append(("episode shape", codec.packb({**good_wire(), "__deva_episode__": ep})))
     for key in ("images", "state", "instruction"):  # wire keys colliding with the mapping
         for v in (5, "x", {}, {"agentview": 1}, np.zeros(3)):
             frames.append((f"collision {key}", codec.packb({**good_wire(), key: v})))
     for keys in ([float("nan")], [float("inf"), float("-inf")], [1, 2], [None], [True], [b"k"], [1.5, "a"]):
         frames.append(("non-str keys", msgpack.packb({**{k: 1 for k in keys}, "prompt": "x"})))  # NaN/inf in keys
-        frames.append(("nested non-str keys", msgpack.packb({"observation/image": {k: 1 for k in keys}, "prompt": "x"})))
+        frames.append(("nested non-str keys", msgpack.packb({"observation/image": dict.fromkeys(keys, 1), "prompt": "x"})))
     frames.append(("nan key in extra", msgpack.packb({**{k: 1 for k in ("prompt",)},
                                                       "__deva_episode__": {**episode(), "extra": {float("nan"): 1}}})))
     for header in (b"\xdd", b"\xdf", b"\xdb", b"\xc6"):  # 4 G entries/bytes claimed by a short frame
@@ -152,7 +161,8 @@ def huge_frames():
     bin_frame = pack({**good_wire(), "observation/state": "not an array", "blob": b"x" * (HUGE - 1000)})
     return [("31 MiB map of empty maps", b"\xdf" + struct.pack(">I", n) + entries.tobytes()),
             ("31 MiB array of empty maps", b"\xdd" + struct.pack(">I", HUGE) + b"\x80" * HUGE),
-            ("30 MB of nested lists", b"\x81\xa1k\xdc\x03\xe8" + (b"\xdc\x00\x1e" + (b"\xdc\x03\xe8" + b"\x90" * 1000) * 30) * 1000),
+            ("30 MB of nested lists",  # 30 M lists, each within max_array_len: the entry count refuses it
+             b"\x81\xa1k\xdc\x03\xe8" + (b"\xdc\x00\x1e" + (b"\xdc\x03\xe8" + b"\x90" * 1000) * 30) * 1000),
             ("31 MiB random", rng.integers(0, 256, HUGE, dtype=np.uint8).tobytes()),
             ("31 MiB text", "x" * HUGE),
             ("31 MiB bin, bad state", bin_frame),
@@ -174,6 +184,11 @@ def send_bad(url, payload):
         except ConnectionClosed as e:
             code = e.rcvd.code if e.rcvd else None
         return (reply if isinstance(reply, str) else None), code
+
+
+def cpu_s(pid):
+    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def status_mb(pid, field):
@@ -226,10 +241,12 @@ def test_fuzzed_server_keeps_serving_a_good_client(tmp_path):
         good = GoodClient(url)
         t_quiet = time.time()
         time.sleep(QUIET_S)  # the good client alone: the machine's own noise, for the report
-        rss0 = status_mb(server.pid, "VmRSS")
+        rss0, cpu0 = status_mb(server.pid, "VmRSS"), cpu_s(server.pid)
         deadline = time.monotonic() + MAX_FUZZ_S
 
         def fuzz(frames, huge_every=0):
+            if sys.platform.startswith("linux"):  # the bad clients' own CPU is not the server's latency
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), FUZZ_NICE)
             hi, t0 = iter(huge), time.monotonic()
             for i, (name, payload) in enumerate(frames):
                 if time.monotonic() > deadline:
@@ -257,7 +274,7 @@ def test_fuzzed_server_keeps_serving_a_good_client(tmp_path):
                 t.join()
             passes += 1
         t_end = time.time()
-        hwm, rss1 = status_mb(server.pid, "VmHWM"), status_mb(server.pid, "VmRSS")
+        hwm, rss1, cpu1 = status_mb(server.pid, "VmHWM"), status_mb(server.pid, "VmRSS"), cpu_s(server.pid)
         samples = good.stop()
     finally:
         for p in (good and good.proc, server):
@@ -270,7 +287,8 @@ def test_fuzzed_server_keeps_serving_a_good_client(tmp_path):
     print(f"\nfuzz: {len(results)} bad frames in {t_end - t_start:.1f} s ({passes} passes); good client: "
           f"{len(lat)} requests, median {np.median(lat):.2f} ms, p99 {p99:.2f} ms, max {lat.max():.1f} ms "
           f"(alone: {len(quiet)} requests, p99 {quiet_p99:.2f} ms); server RSS {rss0:.0f} MB -> peak "
-          f"{hwm:.0f} MB (+{hwm - rss0:.0f}), after {rss1:.0f} MB; load average {os.getloadavg()[0]:.1f}")
+          f"{hwm:.0f} MB (+{hwm - rss0:.0f}), after {rss1:.0f} MB; server CPU {cpu1 - cpu0:.1f} s; "
+          f"load average {os.getloadavg()[0]:.1f}")
     assert len(results) >= MIN_BAD_FRAMES and len(lat) >= MIN_GOOD_REQUESTS, (len(results), len(lat))
     assert {name for name, _, _ in results} >= {name for name, _ in huge}
     unanswered = [(n, r, c) for n, r, c in results
