@@ -1,0 +1,170 @@
+"""The typed run manifest and the checks made on a run folder before anything is written
+(issue 13, defects 4, 10, 11, the manifest half of 12, --sim-python on resume)."""
+import json
+import subprocess
+import sys
+
+import pytest
+from conftest import cli_env, deva_cmd
+from forged_runs import LIBERO, METAWORLD, forge_run, lines
+
+from deva_bench.errors import UsageError
+from deva_bench.runner.run import RunConfig, plan_run, run_evaluation
+from deva_bench.store import Manifest, read_manifest
+
+
+def _deva(*args, timeout=120, **env):
+    return subprocess.run([*deva_cmd(), *map(str, args)], capture_output=True, text=True, timeout=timeout,
+                          env=cli_env(**env), stdin=subprocess.DEVNULL)
+
+
+def _one_line_exit_2(p, needle=""):
+    err = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(err) == 1 and needle in err[0], (p.returncode, p.stdout, p.stderr)
+
+
+def test_manifest_round_trip_keeps_unknown_keys():
+    d = {"run_id": "r", "status": "complete", "n_episodes": 3, "suites": [{"name": "s"}], "future_key": [1]}
+    m = Manifest.from_dict(d)
+    assert m.run_id == "r" and m.n_episodes == 3 and m.suites == [{"name": "s"}]
+    out = m.to_dict()
+    assert out["schema"] == 1 and out["future_key"] == [1] and Manifest.from_dict(out) == m
+
+
+BAD_MANIFESTS = [
+    (b'{"run_id": "x", "status": "runn', "unreadable"),       # truncated
+    (b"[1, 2, 3]", "expected a JSON object"),
+    (b'{"schema": 99, "run_id": "x"}', "schema 99"),
+    (b'{"run_id": "x", "suites": "libero"}', "'suites'"),
+    (b'{"run_id": "x", "n_episodes": "ten"}', "'n_episodes'"),
+    (b'{"run_id": "x", "status": "done"}', "status 'done'"),
+    (b"\xff\xfe\x00", "unreadable"),
+]
+CASES = ([("status", c, n) for c, n in BAD_MANIFESTS]
+         + [(v, c, n) for v in ("report", "resume", "merge", "compare") for c, n in BAD_MANIFESTS[:3]])
+
+
+@pytest.mark.parametrize("verb, content, needle", CASES)
+def test_bad_manifest_is_one_line_exit_2(tmp_path, content, needle, verb):
+    run = forge_run(tmp_path / "run", **LIBERO)
+    good = forge_run(tmp_path / "good", **LIBERO)
+    (run / "manifest.json").write_bytes(content)
+    argv = {"status": ["status", run], "report": ["report", run, "--no-plots"],
+            "resume": ["run", "--resume", run, "--no-progress"], "merge": ["merge", good, run, "--out", tmp_path / "m"],
+            "compare": ["compare", good, run]}[verb]
+    _one_line_exit_2(_deva(*argv), needle)
+    assert not (tmp_path / "m").exists()
+
+
+@pytest.mark.parametrize("config, needle", [(None, "no run config"), ({"suite": "libero_spatial"}, "'policy'"),
+                                            ({**RunConfig(**LIBERO).to_dict(), "seeds": "0,1"}, "'seeds'")])
+def test_resume_needs_a_well_formed_config(tmp_path, config, needle):
+    run = forge_run(tmp_path / "run", **LIBERO)
+    man = json.loads((run / "manifest.json").read_text())
+    man["config"] = config
+    (run / "manifest.json").write_text(json.dumps(man))
+    _one_line_exit_2(_deva("run", "--resume", run, "--no-progress"), needle)
+
+
+def test_folder_with_episodes_but_no_manifest_is_refused(tmp_path):
+    """Defect 4: someone else's episodes.jsonl was adopted as finished work (a run 'done' in 1 s)."""
+    donor = forge_run(tmp_path / "donor", **LIBERO)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "episodes.jsonl").write_bytes((donor / "episodes.jsonl").read_bytes())
+    before = sorted(p.name for p in out.iterdir())
+    p = _deva("run", "libero_spatial", "--policy", "zero", "--tasks", "0-2", "--rollouts", "3", "--seeds", "0",
+              "--max-steps", "8", "--out", out, "--no-progress")
+    _one_line_exit_2(p, "no manifest.json")
+    assert sorted(p.name for p in out.iterdir()) == before == ["episodes.jsonl"]
+
+
+EVIL = """import pathlib, sys
+pathlib.Path(sys.argv[0]).parent  # noqa
+pathlib.Path(__file__).with_name("IMPORTED").write_text("code from a run folder ran")
+
+def wrap(env, protocol):
+    return env
+"""
+
+
+@pytest.mark.parametrize("ref", ["evil_wrap:wrap", "os:system"])
+def test_tampered_wrapper_in_manifest_never_runs(tmp_path, ref):
+    """Defect 10: --resume imported and called whatever env_wrappers manifest.json named."""
+    (tmp_path / "mods").mkdir()
+    (tmp_path / "mods" / "evil_wrap.py").write_text(EVIL)
+    run = forge_run(tmp_path / "run", n_done=1, status="incomplete", **METAWORLD)
+    man = json.loads((run / "manifest.json").read_text())
+    man["config"]["env_wrappers"] = [ref]
+    (run / "manifest.json").write_text(json.dumps(man))
+    before = lines(run)
+    p = _deva("run", "--resume", run, "--no-progress", "--no-report",
+              PYTHONPATH=f"{tmp_path / 'mods'}:{cli_env()['PYTHONPATH']}")
+    _one_line_exit_2(p, "is not registered")
+    assert not (tmp_path / "mods" / "IMPORTED").exists()
+    assert lines(run) == before and read_manifest(run).status == "incomplete"
+
+
+def test_unregistered_wrapper_refused_before_any_env(tmp_path):
+    from deva_bench.protocol import load_suite
+    from deva_bench.runner.envs import make_env
+
+    with pytest.raises(UsageError, match="not registered"):
+        plan_run(RunConfig(**METAWORLD, env_wrappers=("os:system",)))
+    with pytest.raises(UsageError, match="not registered"):
+        make_env(load_suite("metaworld_mt50_state"), 0, {}, ("os:system",))
+
+
+def test_sim_python_is_stored_and_resume_honours_it(tmp_path):
+    """--resume silently ignored the --sim-python of the run; now it is in the config."""
+    cfg = RunConfig(**LIBERO, sim_python="/nonexistent/bin/python")
+    assert RunConfig.from_dict(cfg.to_dict()).sim_python == "/nonexistent/bin/python"
+    run = forge_run(tmp_path / "run", **LIBERO)
+    man = json.loads((run / "manifest.json").read_text())
+    man["config"]["sim_python"] = "/nonexistent/bin/python"
+    (run / "manifest.json").write_text(json.dumps(man))
+    _one_line_exit_2(_deva("run", "--resume", run, "--no-progress"), "--sim-python /nonexistent/bin/python")
+    p = _deva("run", "libero_spatial", "--policy", "zero", "--sim-python", "/nonexistent/bin/python",
+              "--out", tmp_path / "new")
+    _one_line_exit_2(p, "not an executable interpreter")
+    assert not (tmp_path / "new").exists()
+
+
+def test_merge_orders_by_the_runs_own_key_expansion(tmp_path):
+    s0 = forge_run(tmp_path / "s0", **LIBERO, shard=(0, 2))
+    s1 = forge_run(tmp_path / "s1", **LIBERO, shard=(1, 2))
+    p = _deva("merge", s1, s0, "--out", tmp_path / "m")
+    assert p.returncode == 0, p.stderr
+    merged = tmp_path / "m"
+    plan = plan_run(RunConfig(**LIBERO))
+    plan.policy.close()
+    assert [json.loads(x)["key"] for x in lines(merged)] == [k.id for k in plan.keys]
+    man = read_manifest(merged)
+    assert man.status == "complete" and man.n_episodes == 9 and man.config["shard"] is None
+    assert [m["shard"] for m in man.merged_from] == [[1, 2], [0, 2]]
+
+
+@pytest.mark.sim
+def test_usage_error_writes_nothing_and_the_same_out_then_works(tmp_path):
+    """Defect 11: an unknown wrapper was found only when the first env was made, after the manifest
+    was written: the folder said 'running' with no episode and blocked the same --out."""
+    out = tmp_path / "run"
+    with pytest.raises(UsageError, match="faults:no_such_wrapper"):
+        run_evaluation(RunConfig(**{**METAWORLD, "rollouts": 1}, env_wrappers=("faults:no_such_wrapper",)),
+                       out=out, progress=False)
+    assert not out.exists()
+    run_evaluation(RunConfig(**{**METAWORLD, "rollouts": 1}), out=out, progress=False)
+    man = read_manifest(out)
+    assert man.status == "complete" and len(lines(out)) == 1
+    assert sorted(p.name for p in out.iterdir()) == ["episodes.jsonl", "manifest.json", "run.lock"]
+
+
+@pytest.mark.sim
+def test_resume_runs_envs_under_the_stored_sim_python(tmp_path, monkeypatch):
+    monkeypatch.setenv("DEVA_SIM_PYTHON", "")  # restored (unset) after the test: forge_run's plan sets it
+    run = forge_run(tmp_path / "run", n_done=1, status="incomplete", **METAWORLD, sim_python=sys.executable)
+    monkeypatch.delenv("DEVA_SIM_PYTHON", raising=False)  # forge_run's plan set it: resume must set it again
+    p = _deva("run", "--resume", run, "--no-progress", "--no-report", timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    man = read_manifest(run)
+    assert man.status == "complete" and man.env_protocol["metaworld_mt50_state"]["sim_python"] == sys.executable
