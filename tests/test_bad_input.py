@@ -253,3 +253,23 @@ def test_sim_python_worker_stops_quietly_when_the_runner_is_gone():
     p.stdin.close()
     err = p.stderr.read().decode()
     assert p.wait(60) == 0 and "Traceback" not in err and "BrokenPipe" not in err, err
+
+
+# -- found by trying the CLI: accepted, then every episode an error / a traceback ----------------
+
+@pytest.mark.parametrize("argv, needle", [
+    (["run", "yam", "--policy", "zero", "--seeds", "-1"], "bad --seeds '-1'"),
+    (["run", "yam", "--policy", "zero", "--seeds", "0,0"], "distinct integers"),
+    (["run", "yam", "--policy", "zero", "--tasks", ","], "no task given"),
+    (["run", "yam", "--policy", "zero", "--policy-arg", "gripper=abc"], "policy 'zero': bad arguments"),
+    (["run", "yam", "--policy", "zero", "--policy-arg", "gripper=[1, 2]"], "policy 'zero': bad arguments"),
+    (["bench", "--mode", "remote", "--n", "-3"], "--n must be >= 1"),
+    (["bench", "--mode", "remote", "--arg", "n=.nan"], "--arg n: nan is not a finite number"),
+    (["check", "yam", "--max-steps", "0"], "--max-steps must be >= 1"),
+    (["check", "yam", "--task", "lift_pt"], "Did you mean 'lift_pot'"),
+])
+def test_more_bad_cli_input_is_one_line(argv, needle, tmp_path, capsys):
+    if argv[0] == "run":
+        argv = [*argv, "--out", str(tmp_path / "r"), "--rollouts", "1", "--max-steps", "2", "--no-progress"]
+    one_line_error(argv, capsys, needle)
+    assert not (tmp_path / "r").exists()

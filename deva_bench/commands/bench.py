@@ -36,7 +36,9 @@ def main(args) -> int:
     from deva_bench.registry import load_ref
 
     check_output_file(args.json, "--json")
-    kwargs = parse_policy_args(args.arg)
+    if args.n is not None and args.n < 1:
+        raise UsageError(f"--n must be >= 1, got {args.n}")
+    kwargs = parse_policy_args(args.arg, flag="--arg")
     mode = args.mode
     if args.policy == "remote":
         mode = mode or "remote"

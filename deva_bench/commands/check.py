@@ -18,6 +18,8 @@ def main(args) -> int:
     from deva_bench.runner.envs import make_env
     from deva_bench.runner.schedule import parse_tasks
 
+    if args.max_steps < 1:
+        raise UsageError(f"--max-steps must be >= 1, got {args.max_steps}")
     proto = load_suite(args.suite)
     tasks = parse_tasks(args.task, proto.n_tasks, proto.name, names=proto.tasks)
     if tasks is None or len(tasks) != 1:

@@ -36,12 +36,16 @@ def add_arguments(p) -> None:
 
 
 def parse_seeds(text: str | None):
+    """``"0,1,2"`` → (0, 1, 2): one or more distinct integers >= 0; None → the protocol's seeds."""
     if text is None:
         return None
     try:
-        return tuple(int(s) for s in text.split(",") if s.strip())
+        seeds = tuple(int(s) for s in text.split(",") if s.strip())
     except ValueError:
         raise UsageError(f"bad --seeds {text!r}: expected integers like 0,1,2") from None
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise UsageError(f"bad --seeds {text!r}: expected one or more distinct integers >= 0, like 0,1,2")
+    return seeds
 
 
 def config_from_args(args, **overrides):

@@ -14,7 +14,7 @@ class ZeroPolicy(Policy):
 
     def __init__(self, action_dim: int = 7, gripper: float | None = -1.0):
         self.spec = PolicySpec(action_dim=int(action_dim))
-        self.gripper = gripper
+        self.gripper = None if gripper is None else float(gripper)  # a bad value fails here, not per step
 
     def act(self, slots: Sequence[int], observations: Sequence[Mapping[str, Any]]) -> list[np.ndarray]:
         a = np.zeros((1, self.spec.action_dim), dtype=np.float32)

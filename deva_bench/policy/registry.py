@@ -163,18 +163,20 @@ def get_declaration(name: str) -> PolicyDecl:
     return decls[name]
 
 
-def parse_policy_args(pairs: list[str] | None) -> dict[str, Any]:
-    """``["url=ws://x", "k=3"]`` → ``{"url": "ws://x", "k": 3}`` (values parsed as YAML; numbers finite)."""
+def parse_policy_args(pairs: list[str] | None, flag: str = "--policy-arg") -> dict[str, Any]:
+    """``["url=ws://x", "k=3"]`` → ``{"url": "ws://x", "k": 3}`` (values parsed as YAML; numbers finite).
+
+    ``flag`` names the option in error messages."""
     out: dict[str, Any] = {}
     for pair in pairs or []:
         k, sep, v = pair.partition("=")
         if not sep or not k.strip():
-            raise UsageError(f"bad --policy-arg {pair!r}: expected KEY=VALUE")
+            raise UsageError(f"bad {flag} {pair!r}: expected KEY=VALUE")
         try:
             value = yaml.safe_load(v) if v else ""
         except yaml.YAMLError as e:
-            raise UsageError(f"bad --policy-arg {pair!r}: not a YAML value ({str(e).splitlines()[0]})") from None
-        check_finite(value, f"--policy-arg {k.strip()}")
+            raise UsageError(f"bad {flag} {pair!r}: not a YAML value ({str(e).splitlines()[0]})") from None
+        check_finite(value, f"{flag} {k.strip()}")
         out[k.strip()] = value
     return out
 
