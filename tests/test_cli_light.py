@@ -52,3 +52,11 @@ def test_argparse_only_under_commands():
     offenders = [str(p.relative_to(REPO)) for p in (REPO / "deva_bench").rglob("*.py")
                  if "commands" not in p.parts and ("argparse" in p.read_text() or "add_argument(" in p.read_text())]
     assert offenders == []
+
+
+def test_suites_lists_one_suites_tasks_by_index_and_name(capsys):
+    from deva_bench.cli import main
+
+    assert main(["suites", "yam"]) == 0
+    out = capsys.readouterr().out
+    assert "yam: 3 tasks" in out and "  1  lift_pot" in out

@@ -1,14 +1,21 @@
-"""``deva-bench suites``: list the declared suites, groups and aliases."""
-from deva_bench.protocol import catalog
+"""``deva-bench suites [SUITE]``: list the declared suites, groups and aliases; or one suite's tasks."""
+from deva_bench.protocol import catalog, resolve_suites
 
-HELP = "list the suites declared in suites/*.yaml"
+HELP = "list the suites declared in suites/*.yaml (with SUITE: its tasks, by index and name)"
 
 
 def add_arguments(p):
-    pass
+    p.add_argument("suite", nargs="?", metavar="SUITE",
+                   help="a suite, group or alias: list its tasks (names or indices work with --tasks)")
 
 
 def main(args) -> int:
+    if args.suite:
+        for proto in resolve_suites(args.suite):
+            print(f"{proto.name}: {proto.n_tasks} tasks")
+            for i, task in enumerate(proto.tasks):
+                print(f"  {i:3d}  {task}")
+        return 0
     cat = catalog()
     for name, s in sorted(cat.suites.items()):
         print(f"{name:22s} {s.simulator:10s} tasks={s.n_tasks:<3d} max_steps={s.max_steps:<4d} {s.description or s.label}")

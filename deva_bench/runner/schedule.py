@@ -49,7 +49,7 @@ def parse_tasks(text: str | None, n_tasks: int, suite: str, names: Sequence[str]
             out.append(int(part))
         elif names:
             raise UsageError(f"unknown task {part!r} in {suite}.{suggest(part, names)} "
-                             f"Give indices 0..{n_tasks - 1} or task names (`deva-bench suites`)")
+                             f"Give indices 0..{n_tasks - 1} or task names (`deva-bench suites {suite}`)")
         else:
             raise UsageError(f"bad --tasks {text!r}: expected 'all', indices like 0,3 or 0-4, or task names")
     if not out:
