@@ -99,7 +99,9 @@ def test_scripted_picks_the_suites_own_expert():
 def test_run_scripted_on_a_suite_without_expert_is_one_line(tmp_path, monkeypatch, capsys):
     from deva_bench.cli import main
 
-    (tmp_path / "toy.yaml").write_text('suites:\n  toy:\n    simulator: libero\n    env_entry_point: "deva_bench.envs.libero.env:LiberoEnv"\n'
+    # a LIBERO suite without the preflight (no asset check): LIBERO has no scripted expert
+    (tmp_path / "toy.yaml").write_text('suites:\n  toy:\n    simulator: libero\n'
+                                       '    env_entry_point: "deva_bench.envs.libero.env:LiberoEnv"\n'
                                        '    tasks: [a]\n    max_steps: 5\n')
     monkeypatch.setenv("DEVA_SUITES_DIR", str(tmp_path))
     assert main(["run", "toy", "--policy", "scripted", "--out", str(tmp_path / "r")]) == 2
