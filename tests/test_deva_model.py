@@ -35,21 +35,64 @@ def fresh(cfg, seed=0):
     return DevaModel(cfg)
 
 
-def test_paper_parameter_counts_match_the_paper_table(capsys):
-    from deva_bench.models.deva.params import PAPER, count_parameters, table
+def test_paper_parameter_counts_match_the_paper_table_exactly_or_by_the_documented_difference(capsys):
+    """The paper's Table "Parameter overview", exact figures; a count that cannot match differs by
+    exactly the amount params.WHY explains (meta device: no memory, fast)."""
+    from deva_bench.models.deva.params import DIFFERENCE, PAPER, WHY, count_parameters, table
 
+    assert PAPER == {"video DiT": 1_956_413_440, "action head": 563_865_614, "affordance": 17_630_465,
+                     "depth": 13_432_065, "fusion": 5_244_928}
     counts = count_parameters(paper())
     print(table(paper()))
     for k, ref in PAPER.items():
-        assert abs(counts[k] - ref) / ref < 0.05, (k, counts[k], ref)
-    assert counts["video DiT"] > 1.9e9 and counts["affordance"] > counts["depth"]
+        assert counts[k] - ref == DIFFERENCE[k], (k, counts[k], ref, counts[k] - ref)
+        assert (counts[k] == ref) or WHY[k]
+    assert DIFFERENCE["video DiT"] == -(1 * 2 * 2 * 2048)                 # the padding-mask channel
+    assert DIFFERENCE["depth"] - DIFFERENCE["affordance"] == 33            # our validity output channel
+    assert PAPER["affordance"] - PAPER["depth"] == 8 * (1024 * 512 + 512)  # the paper's heads differ by FiLM only
+    assert PAPER["fusion"] == 2561 * 2048
+
+
+def test_paper_settings_per_suite_cite_the_appendix_tables():
+    """Item 4 of issue 15: the settings where the implementation deviated from the paper."""
+    from deva_bench.models.deva.config import get_config
+    from deva_bench.models.deva.params import count_parameters
+    from deva_bench.models.deva.train import lr_factor
+
+    p = paper()
+    assert p.loss.w_aff == 1.0 and p.loss.w_depth == 1.0
+    t = p.train
+    assert (t.betas, t.weight_decay, t.warmup, t.decay_end, t.decay_to, t.hold, t.lr) == \
+        ((0.9, 0.99), 1e-3, 1000, 30000, 0.3, 0.06, 1e-4)
+    f = lambda s: lr_factor(s, t.warmup, t.decay_end, t.decay_to, t.hold)  # noqa: E731
+    assert f(0) == pytest.approx(1e-6) and f(500) == pytest.approx(0.5, abs=1e-5) and f(1000) == 1.0
+    assert f(15500) == pytest.approx(0.65) and f(29999) == pytest.approx(0.3, abs=1e-4)
+    assert f(30000) == f(50000) == 0.06
+    # 12 bridge tokens of width 1024, projected into the expert; no state token for LIBERO / RoboCasa
+    with torch.device("meta"):
+        from deva_bench.models.deva.action_dit import ActionDiT
+        head = ActionDiT(p)
+        yam_head = ActionDiT(get_config("paper_yam"))
+    assert tuple(head.bridge.shape) == (12, 1024) and head.state_mlp is None and yam_head.state_mlp is not None
+    assert count_parameters(get_config("paper_robocasa"))["action head"] == count_parameters(p)["action head"]
+    rows = {name: (get_config(name).image_size, get_config(name).clip_frames, get_config(name).layout,
+                   get_config(name).action.action_dim, get_config(name).action.state_token,
+                   get_config(name).delta_mask, get_config(name).action_norm)
+            for name in ("paper", "paper_robocasa", "paper_yam")}
+    assert rows == {"paper": ((128, 256), 25, "libero", 7, False, (), "minmax"),
+                    "paper_robocasa": ((256, 256), 33, "robocasa", 7, False, (), "minmax"),
+                    "paper_yam": ((128, 384), 25, "yam", 14, True, (6, -1, 6, -1), "percentile")}
+    # 1 + (h - 1) / 4 supervised latent frames per h-frame clip
+    assert [get_config(n).video.future_frames + 1 for n in rows] == [7, 9, 7]
 
 
 def test_config_json_round_trip_and_validation(cfg):
     d = cfg.to_dict()
     assert DevaConfig.from_dict(d) == cfg
     assert DevaConfig.from_dict(paper().to_dict()) == paper()
-    assert paper().video_layers == (0, 4, 8, 12, 15, 19, 23, 27)
+    # Table "Auxiliary decoder settings": the 8 decoder blocks feed the 8 cross-attention layers one to one
+    assert paper().video_layers == tuple(sorted(paper().affordance.blocks + paper().depth.blocks)) \
+        == (3, 6, 10, 13, 17, 20, 24, 27)
     with pytest.raises(UsageError, match="unknown DeVA config key 'bogus'"):
         DevaConfig.from_dict({**d, "bogus": 1})
     with pytest.raises(UsageError, match="affordance.blocks"):
@@ -76,7 +119,8 @@ def test_shapes_through_every_path(cfg):
     assert text.shape == (2, cfg.text.max_tokens, cfg.text.dim) and mask.dtype == torch.bool
     assert pooled.shape == (2, cfg.text.dim)
     sigma = torch.tensor([0.5, 3.0])
-    den, feats, grid = m.video(lat[:, :, 1:], lat[:, :, :1], sigma, text, mask)
+    den, feats, grid, extra = m.video(lat[:, :, 1:], lat[:, :, :1], sigma, text, mask)
+    assert extra is None
     assert den.shape == lat[:, :, 1:].shape and len(feats) == cfg.video.blocks
     assert grid == (n, h // 16, w // 16) and feats[0].shape == (2, n * (h // 16) * (w // 16), cfg.video.dim)
     aff, dep, fused = m.guidance(feats, grid, pooled)
@@ -88,7 +132,8 @@ def test_shapes_through_every_path(cfg):
     vel = m.action(b.actions, torch.tensor([0.2, 0.9]), b.state, [feats[i] for i in cfg.video_layers], text, mask, fused)
     assert vel.shape == b.actions.shape
     l1 = m.losses(b, 1)
-    assert set(l1) == {"recon", "video", "affordance", "depth", "total"}
+    assert set(l1) == {"video", "affordance", "depth", "total"}     # the tokenizer trains in its own phase
+    assert set(m.losses(b, "tokenizer")) == {"recon", "total"}
     l2 = m.losses(b, 2)
     assert set(l2) == {"video", "affordance", "depth", "action", "total"}
     assert all(torch.isfinite(v) for v in l2.values())
@@ -144,7 +189,9 @@ def test_tiny_overfits_one_batch(cfg):
     m.losses = lambda batch, stage: losses(batch, stage, generator=torch.Generator().manual_seed(0))
     hist = train(m, lambda s: b, stage=2, steps=50)
     assert hist[-1]["action"] < hist[0]["action"] / 10, (hist[0], hist[-1])
-    assert hist[-1]["total"] < hist[0]["total"] / 10, (hist[0], hist[-1])
+    # the decoders are frozen in stage 2 (their losses stay, unit weight): the trained terms fall
+    trained = lambda h: h["video"] + h["action"]  # noqa: E731
+    assert trained(hist[-1]) < trained(hist[0]) / 10, (hist[0], hist[-1])
 
 
 def test_joint_sampling_is_seeded_and_edm_schedule(cfg):
@@ -157,3 +204,115 @@ def test_joint_sampling_is_seeded_and_edm_schedule(cfg):
     s = m.sigmas(10)
     assert s[0] == pytest.approx(cfg.video.sigma_max) and s[-2] == pytest.approx(cfg.video.sigma_min, rel=1e-4)
     assert s[-1] == 0 and bool((s[1:] < s[:-1]).all())
+
+
+# -- ablation switches (issue 15, item 3) -----------------------------------------------------------
+VARIANTS = {
+    "decoupled": [],
+    "no_affordance": ["affordance.enabled=false"],
+    "no_depth": ["depth.enabled=false"],
+    "no_guidance": ["affordance.enabled=false", "depth.enabled=false"],
+    "final_step": ["video_features=final_step"],
+    "frozen_video": ["freeze_video=true", "video_features=final_step"],
+    "goal_image": ["variant=goal_image"],
+    "unified": ["variant=unified", "affordance.enabled=false", "depth.enabled=false"],
+    "action_only": ["variant=action_only", "affordance.enabled=false", "depth.enabled=false"],
+    "no_state": ["action.state_token=false"],
+}
+
+
+def variant(name):
+    from deva_bench.models.deva.config import override
+
+    return override(tiny(), VARIANTS[name])
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_every_variant_builds_trains_a_step_samples_and_round_trips(name, tmp_path):
+    from deva_bench.models.deva.checkpoint import load_checkpoint, save_checkpoint
+    from deva_bench.models.deva.train import train
+
+    c = variant(name)
+    m = fresh(c)
+    b = make_batch(c)
+    b = dataclasses.replace(b, frames=b.frames[:, : 1 + c.predicted_frames], affordance=b.affordance[:, : 1 + c.predicted_frames],
+                            depth=b.depth[:, : 1 + c.predicted_frames], depth_valid=b.depth_valid[:, : 1 + c.predicted_frames])
+    before = {k: v.clone() for k, v in m.state_dict().items()}
+    hist = train(m, lambda s: b, stage=2, steps=1)
+    assert torch.isfinite(torch.tensor(hist[0]["total"])) and "action" in hist[0]
+    assert any(not torch.equal(before[k], v) for k, v in m.state_dict().items() if k.startswith("action."))
+    out = m.sample(b.frames[:, 0], b.state, b.instructions, steps=2)
+    assert out["actions"].shape == (2, c.action.chunk, c.action.action_dim)
+    if c.has_video:
+        assert out["frames"].shape == (2, c.predicted_frames, 3, *c.image_size)
+    assert (out["affordance"] is None) == (not c.affordance.enabled or not c.has_video)
+    save_checkpoint(tmp_path / "ck", m)
+    m2, _, _ = load_checkpoint(tmp_path / "ck")
+    assert m2.cfg == c and m2.cfg.summary() == c.summary()      # the switches are in the checkpoint
+
+
+def test_switches_really_change_the_graph():
+    names = lambda m: {k.split(".")[0] for k in m.state_dict()}  # noqa: E731
+    m = fresh(variant("action_only"))
+    assert "video" not in names(m) and not {"affordance", "depth", "fusion"} & names(m)
+    assert "observation" in names(m)
+    # unified: no action transformer; the action loss trains the video blocks (shared weights)
+    m = fresh(variant("unified"))
+    assert not any(k.startswith("action.layers") for k in m.state_dict())
+    m.set_stage(2)
+    m.losses(make_batch(m.cfg), 2)["action"].backward()
+    assert all(float(blk.mlp.fc1.weight.grad.abs().sum()) > 0 for blk in m.video.blocks)
+    # decoupled: the action loss alone also reaches the video blocks, through the cross-attention
+    m = fresh(tiny())
+    m.set_stage(2)
+    m.losses(make_batch(m.cfg), 2)["action"].backward()
+    assert m.video.blocks[0].mlp.fc1.weight.grad is not None and not any(k.startswith("action.layers.0.cross")
+                                                                         for k in m.state_dict())
+    # frozen video backbone: no gradient, not in the optimiser, no video loss in stage 2
+    m = fresh(variant("frozen_video"))
+    params = m.set_stage(2)
+    assert not any(p is q for p in params for q in m.video.parameters())
+    losses = m.losses(make_batch(m.cfg), 2)
+    assert "video" not in losses
+    losses["total"].backward()
+    assert all(p.grad is None for p in m.video.parameters())
+    assert any(p.grad is not None for p in m.action.parameters())
+    # guidance off: no decoder, fusion reads the remaining decoder only
+    m = fresh(variant("no_affordance"))
+    assert "affordance" not in names(m) and m.fusion.norm.normalized_shape[0] == m.cfg.video.dim + m.cfg.depth.channels
+    assert fresh(variant("no_guidance")).fusion is None
+    # goal image: one predicted frame; state token off: no state MLP
+    assert fresh(variant("goal_image")).noise_shapes(1)[0][2] == 1
+    assert fresh(variant("no_state")).action.state_mlp is None
+
+
+def test_final_step_features_change_the_actions_with_the_same_weights():
+    m1 = fresh(tiny()).eval()
+    m2 = DevaModel(variant("final_step")).eval()
+    m2.load_state_dict(m1.state_dict())
+    b = make_batch(m1.cfg, b=1)
+    noise = tuple(torch.randn(s, generator=torch.Generator().manual_seed(3)) for s in m1.noise_shapes(1))
+    a1 = m1.sample(b.frames[:, 0], b.state, b.instructions, steps=3, init_noise=noise)
+    a2 = m2.sample(b.frames[:, 0], b.state, b.instructions, steps=3, init_noise=noise)
+    assert torch.equal(a1["frames"], a2["frames"]) and not torch.allclose(a1["actions"], a2["actions"])
+
+
+@pytest.mark.parametrize("pairs, match", [
+    (["variant=action_only"], "variant 'action_only' has no video expert; turn the decoders off"),
+    (["variant=unified", "affordance.enabled=false"], "--set depth.enabled=false"),
+    (["variant=unified", "affordance.enabled=false", "depth.enabled=false", "video_features=final_step"],
+     "needs a separate video expert"),
+    (["variant=action_only", "affordance.enabled=false", "depth.enabled=false", "freeze_video=true"],
+     "freeze_video needs a separate video expert"),
+    (["variant=coupled"], "variant 'coupled' unknown; valid: decoupled, unified, action_only, goal_image"),
+    (["video_features=last"], "valid: multi_step, final_step"),
+    (["delta_mask=[6,-2]"], "delta_mask \\[6, -2\\] must be"),
+    (["action_norm=zscore"], "valid: minmax, percentile"),
+    (["clip_frames=25"], "clip_frames"),
+])
+def test_bad_switch_combinations_are_one_line_errors(pairs, match):
+    from deva_bench.models.deva.config import override
+
+    with pytest.raises(UsageError, match=match) as e:
+        override(tiny(), pairs)
+    assert "\n" not in str(e.value)

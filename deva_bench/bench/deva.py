@@ -37,8 +37,9 @@ def bench_deva(n: int = 10, config: str = "tiny", threads: int = 1, steps: int |
 def bench_deva_params() -> dict:
     """The paper config's parameter counts (meta device) next to the paper's table."""
     from deva_bench.models.deva.config import paper
-    from deva_bench.models.deva.params import PAPER, count_parameters
+    from deva_bench.models.deva.params import PAPER, WHY, count_parameters
 
     counts = count_parameters(paper())
-    return {k: {"deva_bench": n, "paper": PAPER[k], "diff_pct": round(100 * (n - PAPER[k]) / PAPER[k], 2)}
+    return {k: {"deva_bench": n, "paper": PAPER[k], "diff": n - PAPER[k],
+                "diff_pct": round(100 * (n - PAPER[k]) / PAPER[k], 3), "why": WHY[k] if n != PAPER[k] else ""}
             for k, n in counts.items()}

@@ -16,7 +16,7 @@ MODELS = ("deva",)
 
 def add_arguments(p):
     p.add_argument("model", help=f"what to train: {', '.join(MODELS)}")
-    p.add_argument("--config", default=None, help="model config: tiny | paper (default: tiny, or --init's)")
+    p.add_argument("--config", default=None, help="model config: tiny | paper | paper_robocasa | paper_yam (default: tiny, or --init's)")
     p.add_argument("--stage", type=int, choices=[1, 2], required=True, help="1: video + decoders; 2: + action expert")
     p.add_argument("--data", required=True, help="directory of episode .npz files")
     p.add_argument("--init", default=None, help="checkpoint directory to start from (stage 2: the stage-1 result)")
@@ -29,6 +29,12 @@ def add_arguments(p):
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--log-every", type=int, default=10)
+    p.add_argument("--variant", default=None, choices=["decoupled", "unified", "action_only", "goal_image"],
+                   help="ablation variant (= --set variant=...; other switches: --set affordance.enabled=false, "
+                        "depth.enabled=false, video_features=final_step, freeze_video=true, delta_mask=[6,-1,6,-1], "
+                        "action_norm=percentile)")
+    p.add_argument("--resume", action="store_true", help="continue the unfinished training in --out")
+    p.add_argument("--save-every", type=int, default=None, help="steps between resumable checkpoints")
 
 
 def main(args) -> int:
@@ -43,6 +49,8 @@ def main(args) -> int:
         torch.set_num_threads(args.threads)
     from deva_bench.models.deva.train import train_stage
 
-    train_stage(args.stage, args.data, config=args.config, init=args.init, out=args.out, overrides=args.set,
-                steps=args.steps, batch=args.batch, seed=args.seed, device=args.device, log_every=args.log_every)
+    overrides = [*(args.set or []), *([f"variant={args.variant}"] if args.variant else [])]
+    train_stage(args.stage, args.data, config=args.config, init=args.init, out=args.out, overrides=overrides or None,
+                steps=args.steps, batch=args.batch, seed=args.seed, device=args.device, log_every=args.log_every,
+                resume=args.resume, save_every=args.save_every)
     return 0

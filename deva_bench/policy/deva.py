@@ -2,8 +2,9 @@
 
 Observations: ``images`` (the config's cameras, tiled into one frame: LIBERO agentview and
 robot0_eye_in_hand side by side), ``state`` (8 on LIBERO), ``instruction``. ``act`` returns the
-un-normalised action chunk; the predicted future frames, affordance and depth of the last call
-for a slot are kept for the recorder: ``last_extras(slot)``.
+un-normalised action chunk (delta-mask dims made absolute again from the observation's state);
+the predicted future frames, affordance and depth of the last call for a slot (those the config's
+variant has) are kept for the recorder: ``last_extras(slot)``.
 
 With no ``checkpoint`` the model is the config's fixed-seed random init: it runs end to end but
 its actions are meaningless, and its identity says so.
@@ -61,6 +62,9 @@ class DevaPolicy(Policy):
                             else Normalizer.identity(cfg.action.action_dim))
         self.state_norm = (Normalizer.from_dict(stats["state_norm"]) if "state_norm" in stats
                            else Normalizer.identity(cfg.action.state_dim))
+        from deva_bench.models.deva.config import delta_dims
+
+        self._delta_dims = delta_dims(cfg.delta_mask)
         self.spec = PolicySpec(action_dim=cfg.action.action_dim, cameras=tuple(cfg.cameras), image_size=None,
                                state_dim=cfg.action.state_dim, chunk_length=cfg.action.chunk)
         self._gens: dict[int, Any] = {}
@@ -101,21 +105,36 @@ class DevaPolicy(Policy):
         out = self.model.sample(x, torch.from_numpy(states).float().to(self.device), instr, steps=self.steps,
                                 init_noise=(torch.cat(noise[0]), torch.cat(noise[1])))
         actions = out["actions"].float().cpu().numpy()
-        chunks = [self.action_norm.unnormalize(a) for a in actions]
+        chunks = [self._absolute(self.action_norm.unnormalize(a), o) for a, o in zip(actions, observations)]
         for i, s in enumerate(slots):
             self._extras[s] = self._make_extras(out, i)
         return chunks
 
+    def _absolute(self, chunk: np.ndarray, obs: Mapping[str, Any]) -> np.ndarray:
+        """Undo the config's delta mask: those dims were predicted relative to the current state."""
+        if not self._delta_dims:
+            return chunk
+        state = np.asarray(obs["state"], dtype=np.float64)
+        chunk = chunk.astype(np.float64)
+        chunk[:, self._delta_dims] += state[self._delta_dims]
+        return chunk.astype(np.float32)
+
     def _make_extras(self, out: Mapping[str, Any], i: int) -> dict[str, Any]:
+        """What the model predicted besides actions (the variant decides which exist)."""
         from deva_bench.models.deva.tiling import untile
 
-        frames = ((out["frames"][i].float().clamp(-1, 1).permute(0, 2, 3, 1).cpu().numpy() + 1) * 127.5)
-        aff = out["affordance"][i].float().cpu().numpy()
-        depth = out["depth"][i].float().cpu().numpy() * float(self.stats.get("depth_scale", 1.0) or 1.0)
+        extras: dict[str, Any] = {}
         cams = self.cfg.cameras
-        return {"predicted_frames": frames.round().astype(np.uint8),
-                "affordance": dict(zip(cams, untile(aff[0], self.cfg.layout))),
-                "depth": dict(zip(cams, untile(depth[0], self.cfg.layout)))}
+        if out.get("frames") is not None:
+            frames = ((out["frames"][i].float().clamp(-1, 1).permute(0, 2, 3, 1).cpu().numpy() + 1) * 127.5)
+            extras["predicted_frames"] = frames.round().astype(np.uint8)
+        if out.get("affordance") is not None:
+            aff = out["affordance"][i].float().cpu().numpy()
+            extras["affordance"] = dict(zip(cams, untile(aff[0], self.cfg.layout)))
+        if out.get("depth") is not None:
+            depth = out["depth"][i].float().cpu().numpy() * float(self.stats.get("depth_scale", 1.0) or 1.0)
+            extras["depth"] = dict(zip(cams, untile(depth[0], self.cfg.layout)))
+        return extras
 
     def last_extras(self, slot: int) -> dict[str, Any]:
         """The last chunk's predicted future frames (F, H, W, 3) uint8 (tiled views), and the
@@ -124,7 +143,8 @@ class DevaPolicy(Policy):
 
     def identity(self) -> dict[str, Any]:
         ident = super().identity()
-        ident.update(model="DeVA", config=self.cfg.name, checkpoint=self.checkpoint, trained=self.trained,
+        ident.update(model="DeVA", config=self.cfg.name, **self.cfg.summary(), checkpoint=self.checkpoint,
+                     trained=self.trained,
                      sample_steps=self.steps or self.cfg.sample_steps, seed=self.seed,
                      batch_invariant=self.batch_invariant)
         if not self.trained:

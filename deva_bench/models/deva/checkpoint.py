@@ -1,5 +1,7 @@
 """DeVA checkpoints: a directory with ``model.safetensors`` (weights; no pickle) and
-``config.json`` (``{"format": "deva-bench/deva-v1", "config": {...}, "stats": {...}, "meta": {...}}``).
+``config.json`` (``{"format": "deva-bench/deva-v1", "config": {...}, "stats": {...}, "meta": {...}}``),
+both written atomically. While a training runs, :mod:`deva_bench.models.deva.train` adds
+``optimizer.safetensors`` + ``train_state.json`` (resume state) next to them.
 
 Loading checks every tensor against the config's model and names the first mismatch.
 """
@@ -31,10 +33,20 @@ def save_checkpoint(directory: Path, model: DevaModel, stats: dict[str, Any] | N
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
-    save_file(state, str(d / WEIGHTS), metadata={"format": FORMAT})
+    tmp = d / (WEIGHTS + ".tmp")
+    save_file(state, str(tmp), metadata={"format": FORMAT})
+    tmp.replace(d / WEIGHTS)
     doc = {"format": FORMAT, "config": model.cfg.to_dict(), "stats": stats or {}, "meta": meta or {}}
-    (d / CONFIG).write_text(json.dumps(doc, indent=1, sort_keys=True))
+    write_json(d / CONFIG, doc)
     return d
+
+
+def write_json(path: Path, doc: dict[str, Any]) -> Path:
+    """Write ``doc`` as JSON atomically (a temp file, then rename): a kill never leaves half a file."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=1, sort_keys=True))
+    tmp.replace(path)
+    return path
 
 
 def read_config(directory: Path) -> dict[str, Any]:

@@ -1,7 +1,17 @@
-"""DeVA configurations as plain dataclasses (no torch): ``tiny`` (CPU) and ``paper`` (2.5 B).
+"""DeVA configurations as plain dataclasses (no torch): ``tiny`` (CPU) and the paper's scale per
+suite (``paper`` = LIBERO, ``paper_robocasa``, ``paper_yam``; 2.5 B trained parameters).
 
 A config round-trips through JSON (``to_dict`` / ``from_dict``); checkpoints store it next to the
-weights. Block indices are 0-based.
+weights. Block indices are 0-based. Ablations are configuration (``--set key=value``), never code:
+
+- ``variant``: ``decoupled`` (DeVA: video expert + action expert), ``unified`` (one shared
+  backbone: the action tokens join the video DiT's sequence, the paper's coupled counterpart),
+  ``action_only`` (no video expert: the action expert cross-attends to the current frame's
+  latent patches), ``goal_image`` (the video expert predicts one goal frame, the clip's last);
+- ``affordance.enabled`` / ``depth.enabled``: the guidance decoders (and the fusion tokens);
+- ``video_features``: ``multi_step`` (the action expert reads the video features of every joint
+  denoising step) or ``final_step`` (of the final video denoising step only);
+- ``freeze_video``: stage 2 leaves the video expert as stage 1 made it (no gradients, no video loss).
 """
 from __future__ import annotations
 
@@ -22,6 +32,7 @@ class TokenizerConfig:
     latent_channels: int = 4
     spatial_factor: int = 8          # pixels per latent cell
     hidden: int = 32                 # tiny VAE width
+    steps: int = 300                 # tiny VAE: reconstruction steps before stage 1 (then frozen)
 
 
 @dataclass(frozen=True)
@@ -66,15 +77,18 @@ class ActionConfig:
     mlp_ratio: float = 4.0
     adaln_lora: int = 16
     bridge_tokens: int = 12
+    bridge_dim: int = 0              # width of the bridge tokens (0: the expert's width); projected in
     chunk: int = 8
-    action_dim: int = 7
-    state_dim: int = 8
+    action_dim: int = 7              # from the dataset when training a fresh config
+    state_dim: int = 8               # from the dataset when training a fresh config
+    state_token: bool = True         # condition on the proprioceptive state (paper: YAM only)
 
 
 @dataclass(frozen=True)
 class DecoderConfig:
     """A DPT-style decoder on four video blocks; pyramid H/4 .. H/32."""
 
+    enabled: bool = True             # off: no decoder, no loss, no guidance tokens from it
     blocks: tuple[int, ...] = (1, 3, 5, 7)
     channels: int = 32
     temporal_blocks: int = 2
@@ -89,21 +103,32 @@ class LossConfig:
     aff_pos_weight: float = 10.0
     w_video: float = 1.0
     w_action: float = 1.0
-    w_aff: float = 0.1
-    w_depth: float = 0.1
+    w_aff: float = 1.0               # paper appendix, Table "Auxiliary decoder settings": unit weights
+    w_depth: float = 1.0
     w_grad: float = 0.5              # depth gradient term inside L_depth
     w_recon: float = 1.0             # tiny tokenizer reconstruction (stage 1 only)
 
 
 @dataclass(frozen=True)
 class TrainConfig:
+    """AdamW and the piecewise schedule of the paper's Table "Optimization and learning-rate
+    schedule": (beta1, beta2) = (0.9, 0.99), weight decay 1e-3, linear warm-up from 1e-6 x lr,
+    linear decay to ``decay_to`` x lr at step ``decay_end`` (paper 0.3 at 30k; 0 = the stage's
+    last step), then ``hold`` x lr (paper 0.06) held."""
+
     lr: float = 3e-4
-    weight_decay: float = 0.01
+    weight_decay: float = 1e-3
     betas: tuple[float, float] = (0.9, 0.99)
+    eps: float = 1e-8
     warmup: int = 20
+    decay_end: int = 0
+    decay_to: float = 0.3
+    hold: float = 0.06
     steps: int = 300
     grad_clip: float = 1.0
     batch: int = 4
+    val_fraction: float = 0.1        # episodes held out for the held-out losses (at least 1 of >= 2)
+    save_every: int = 50             # steps between resumable checkpoints (0: only at the end)
 
 
 @dataclass(frozen=True)
@@ -113,6 +138,7 @@ class DevaConfig:
     layout: str = "libero"                   # multi-view tiling: libero | robocasa | yam
     cameras: tuple[str, ...] = ("agentview", "robot0_eye_in_hand")
     frame_stride: int = 4                    # env steps between predicted frames
+    clip_frames: int = 9                     # frames per training clip = 1 + future_frames * frame_stride
     sample_steps: int = 10                   # joint sampling steps (video EDM + action flow)
     video_layers: tuple[int, ...] = (0, 7)   # video blocks read by the action expert (uniform over 8)
     tokenizer: TokenizerConfig = field(default_factory=TokenizerConfig)
@@ -124,8 +150,33 @@ class DevaConfig:
     depth: DecoderConfig = field(default_factory=lambda: DecoderConfig(
         blocks=(0, 2, 4, 6), out_channels=2, bias_init=(-1.734601, 0.0)))
     fusion_hidden: int = 64
+    variant: str = "decoupled"               # decoupled | unified | action_only | goal_image
+    video_features: str = "multi_step"       # multi_step | final_step
+    freeze_video: bool = False               # stage 2 does not train the video expert
+    action_norm: str = "minmax"              # minmax (LIBERO, RoboCasa) | percentile (YAM: 1st / 99th)
+    delta_mask: tuple[int, ...] = ()         # YAM (6, -1, 6, -1): n > 0 dims relative to the clip's state, n < 0 absolute
     loss: LossConfig = field(default_factory=LossConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+
+    # -- what the variant implies -------------------------------------------------------------------
+    @property
+    def has_video(self) -> bool:
+        return self.variant != "action_only"
+
+    @property
+    def predicted_frames(self) -> int:
+        """Latent frames the video expert predicts after the current one (goal_image: one)."""
+        return 1 if self.variant == "goal_image" else self.video.future_frames
+
+    @property
+    def predicted_stride(self) -> int:
+        """Env steps between the predicted frames (goal_image: the clip's last frame)."""
+        return self.clip_frames - 1 if self.variant == "goal_image" else self.frame_stride
+
+    @property
+    def guidance(self) -> bool:
+        """Whether fusion tokens (from the enabled decoders) reach the action expert."""
+        return self.variant in ("decoupled", "goal_image") and (self.affordance.enabled or self.depth.enabled)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -135,7 +186,8 @@ class DevaConfig:
         return _build(cls, d)
 
     def validate(self) -> "DevaConfig":
-        """Raise UsageError on an inconsistent config (block indices, layer counts, sizes)."""
+        """Raise UsageError on an inconsistent config (block indices, layer counts, sizes, switches)."""
+        self._validate_switches()
         nb = self.video.blocks
         for name, idx in (("video_layers", self.video_layers), ("affordance.blocks", self.affordance.blocks),
                           ("depth.blocks", self.depth.blocks)):
@@ -155,7 +207,58 @@ class DevaConfig:
         if self.tokenizer.spatial_factor * self.video.patch != 16:
             raise UsageError(f"config {self.name!r}: video tokens must sit on the H/16 grid "
                              "(tokenizer.spatial_factor * video.patch == 16)")
+        if self.clip_frames != 1 + self.video.future_frames * self.frame_stride:
+            raise UsageError(f"config {self.name!r}: clip_frames ({self.clip_frames}) must be 1 + "
+                             f"video.future_frames * frame_stride (1 + {self.video.future_frames} * {self.frame_stride})")
         return self
+
+    def _validate_switches(self) -> None:
+        """The ablation switches: known values and combinations that mean something."""
+        n = f"config {self.name!r}"
+        for key, value, valid in (("variant", self.variant, VARIANTS), ("video_features", self.video_features,
+                                                                       VIDEO_FEATURES),
+                                  ("action_norm", self.action_norm, ("minmax", "percentile"))):
+            if value not in valid:
+                raise UsageError(f"{n}: {key} {value!r} unknown; valid: {', '.join(valid)}")
+        decoders = [k for k, d in (("affordance", self.affordance), ("depth", self.depth)) if d.enabled]
+        if self.variant in ("action_only", "unified") and decoders:
+            why = "has no video expert" if self.variant == "action_only" else "has no cross-attention for guidance tokens"
+            raise UsageError(f"{n}: variant {self.variant!r} {why}; turn the decoders off: "
+                             + " ".join(f"--set {k}.enabled=false" for k in decoders))
+        if self.variant in ("action_only", "unified") and self.video_features != "multi_step":
+            raise UsageError(f"{n}: video_features='final_step' needs a separate video expert "
+                             f"(variant decoupled or goal_image), not {self.variant!r}")
+        if self.variant in ("action_only", "unified") and self.freeze_video:
+            raise UsageError(f"{n}: freeze_video needs a separate video expert (variant decoupled or goal_image), "
+                             f"not {self.variant!r}")
+        if self.delta_mask:
+            if any(not isinstance(k, int) or k == 0 for k in self.delta_mask) or \
+                    sum(abs(k) for k in self.delta_mask) != self.action.action_dim:
+                raise UsageError(f"{n}: delta_mask {list(self.delta_mask)} must be non-zero integers whose |sum| "
+                                 f"covers action.action_dim ({self.action.action_dim}), e.g. [6, -1, 6, -1] for 14")
+            if self.action.state_dim < self.action.action_dim:
+                raise UsageError(f"{n}: delta_mask needs a state with the action's dims "
+                                 f"(state_dim {self.action.state_dim} < action_dim {self.action.action_dim})")
+
+    def summary(self) -> dict[str, Any]:
+        """The switches that make an ablation variant (stored in checkpoints and shown by the policy)."""
+        return {"variant": self.variant, "affordance": self.affordance.enabled, "depth": self.depth.enabled,
+                "video_features": self.video_features, "freeze_video": self.freeze_video,
+                "state_token": self.action.state_token}
+
+
+VARIANTS = ("decoupled", "unified", "action_only", "goal_image")
+VIDEO_FEATURES = ("multi_step", "final_step")
+
+
+def delta_dims(mask: tuple[int, ...]) -> list[int]:
+    """The action dims a delta mask makes relative: (6, -1, 6, -1) -> 0..5 and 7..12."""
+    dims, at = [], 0
+    for k in mask:
+        if k > 0:
+            dims.extend(range(at, at + k))
+        at += abs(k)
+    return dims
 
 
 def uniform_layers(blocks: int, k: int) -> tuple[int, ...]:
@@ -190,26 +293,64 @@ def tiny() -> DevaConfig:
 
 
 def paper() -> DevaConfig:
-    """The paper's scale: Cosmos-Predict2-2B video DiT (28 blocks, width 2048, 16 heads, adaLN-LoRA
-    256, 16-channel latents at /8), T5-11B text (1024), 16-layer action expert reading 8 of the 28
-    blocks, DPT decoders with 256 channels on blocks {6,13,20,27} / {3,10,17,24}."""
+    """The paper's scale for LIBERO (per-suite settings from the paper's appendix tables).
+
+    Cosmos-Predict2-2B video DiT (28 blocks, width 2048, 16 heads, adaLN-LoRA 256, 16-channel
+    latents at /8), T5-11B text (1024), a 16-layer action expert whose 8 cross-attention layers
+    read the 8 decoder blocks one to one, DPT decoders with 256 channels on blocks {6,13,20,27} /
+    {3,10,17,24}, both with unit loss weight (Table "Auxiliary affordance and relative-depth decoder
+    settings": "the eight video blocks used across both decoders map one-to-one to the eight
+    cross-attention layers"). 12 bridge tokens of width 1024 (appendix "Action Expert
+    Architecture"). LIBERO per Table "Dataset-specific data and dataloader settings": 2 views tiled
+    to 128x256, 25-frame clips, 7-dim absolute actions, no state conditioning, min-max norm.
+    AdamW / schedule per Table "Optimization and learning-rate schedule"."""
+    aff_blocks, depth_blocks = (6, 13, 20, 27), (3, 10, 17, 24)
     return DevaConfig(
-        name="paper", image_size=(256, 512), sample_steps=10,
-        video_layers=uniform_layers(28, 8),      # (0, 4, 8, 12, 15, 19, 23, 27)
-        tokenizer=TokenizerConfig(kind="jit", latent_channels=16, spatial_factor=8),
+        name="paper", image_size=(128, 256), layout="libero", sample_steps=10,
+        clip_frames=25, frame_stride=4,           # 1 + (25 - 1) / 4 = 7 latent frames: 6 predicted
+        video_layers=tuple(sorted(aff_blocks + depth_blocks)),     # (3, 6, 10, 13, 17, 20, 24, 27)
+        tokenizer=TokenizerConfig(kind="jit", latent_channels=16, spatial_factor=8, steps=0),
         text=TextConfig(kind="t5", dim=1024, max_tokens=512),
-        video=VideoConfig(dim=2048, blocks=28, heads=16, patch=2, adaln_lora=256, future_frames=4),
-        action=ActionConfig(dim=1536, layers=16, heads=12, adaln_lora=256, chunk=16),
-        affordance=DecoderConfig(blocks=(6, 13, 20, 27), channels=256, temporal_heads=8, film=True,
+        video=VideoConfig(dim=2048, blocks=28, heads=16, patch=2, adaln_lora=256, future_frames=6),
+        action=ActionConfig(dim=1536, layers=16, heads=12, adaln_lora=256, chunk=16, bridge_tokens=12,
+                            bridge_dim=1024, action_dim=7, state_dim=8, state_token=False),
+        affordance=DecoderConfig(blocks=aff_blocks, channels=256, temporal_heads=8, film=True,
                                  bias_init=(-2.944439,)),
-        depth=DecoderConfig(blocks=(3, 10, 17, 24), channels=256, temporal_heads=8, out_channels=2,
+        depth=DecoderConfig(blocks=depth_blocks, channels=256, temporal_heads=8, out_channels=2,
                             bias_init=(-1.734601, 0.0)),
         fusion_hidden=1440,                      # not given by the paper: fitted to its 5.2 M
-        train=TrainConfig(lr=1e-4, warmup=1000, steps=50000, batch=64),
+        loss=LossConfig(w_aff=1.0, w_depth=1.0),
+        train=TrainConfig(lr=1e-4, weight_decay=1e-3, betas=(0.9, 0.99), warmup=1000, decay_end=30000,
+                          decay_to=0.3, hold=0.06, steps=55000, batch=64, save_every=1000),
     ).validate()
 
 
-CONFIGS = {"tiny": tiny, "paper": paper}
+def paper_robocasa() -> DevaConfig:
+    """``paper`` for RoboCasa (Table "Dataset-specific data and dataloader settings"): 3 views in a
+    2x2 grid (one tile blank) at 256x256, 33-frame clips (8 predicted latent frames), 7-dim
+    absolute actions, no state conditioning, min-max normalisation."""
+    p = paper()
+    return dataclasses.replace(
+        p, name="paper_robocasa", image_size=(256, 256), layout="robocasa", clip_frames=33,
+        cameras=("robot0_agentview_left", "robot0_agentview_right", "robot0_eye_in_hand"),
+        video=dataclasses.replace(p.video, future_frames=8)).validate()
+
+
+def paper_yam() -> DevaConfig:
+    """``paper`` for the real-world YAM (I2RT) setting (same table): 3 views side by side at
+    128x384 (left wrist, head, right wrist), 25-frame clips, 14-dim bimanual actions and states,
+    state conditioning, delta actions with mask (6, -1, 6, -1), 1st/99th-percentile
+    normalisation; 40k iterations."""
+    p = paper()
+    return dataclasses.replace(
+        p, name="paper_yam", image_size=(128, 384), layout="yam",
+        cameras=("robot0_eye_in_hand", "head", "robot1_eye_in_hand"),
+        action=dataclasses.replace(p.action, action_dim=14, state_dim=14, state_token=True),
+        delta_mask=(6, -1, 6, -1), action_norm="percentile",
+        train=dataclasses.replace(p.train, steps=40000)).validate()
+
+
+CONFIGS = {"tiny": tiny, "paper": paper, "paper_robocasa": paper_robocasa, "paper_yam": paper_yam}
 
 
 def override(cfg: DevaConfig, pairs: list[str] | None) -> DevaConfig:
@@ -235,7 +376,7 @@ def override(cfg: DevaConfig, pairs: list[str] | None) -> DevaConfig:
 
 
 def get_config(name: str) -> DevaConfig:
-    """A named config (``tiny`` / ``paper``); UsageError naming the valid ones otherwise."""
+    """A named config (``tiny``, ``paper``, ...); UsageError naming the valid ones otherwise."""
     if name not in CONFIGS:
         raise UsageError(f"unknown DeVA config {name!r}; valid: {', '.join(CONFIGS)}")
     return CONFIGS[name]()

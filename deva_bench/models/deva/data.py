@@ -14,8 +14,11 @@ This is the layout :mod:`deva_bench.datasets.npz` writes (``deva-bench record``,
 ``dataset.json`` and ``*.tmp.npz`` files.
 
 :class:`EpisodeDataset` tiles the cameras into the config's frame and cuts training samples:
-the frame at t plus ``future_frames`` frames every ``frame_stride`` steps, the action chunk
-a[t : t + chunk] (padded with the last action) and the state at t.
+the frame at t plus ``future_frames`` frames every ``stride`` steps, the action chunk
+a[t : t + chunk] (padded with the last action; with ``delta_dims`` those dims relative to the
+state at t, the paper's YAM mask) and the state at t. Normalisation: ``norm`` ``minmax``
+(symmetric translation dims 0-2 for actions) or ``percentile`` (1st / 99th, actions and states).
+:func:`dataset_spec` reads what a directory holds (cameras, dims) for a fresh config.
 """
 from __future__ import annotations
 
@@ -66,11 +69,12 @@ class EpisodeDataset:
     """All episodes of a directory (``*.npz``), tiled and indexed by (episode, t)."""
 
     def __init__(self, directory: Path, cameras: tuple[str, ...], layout: str, size: tuple[int, int],
-                 future_frames: int, stride: int, chunk: int):
+                 future_frames: int, stride: int, chunk: int, norm: str = "minmax",
+                 delta_dims: list[int] | tuple[int, ...] = ()):
         files = sorted(f for f in Path(directory).glob("*.npz") if not f.name.endswith(".tmp.npz"))
         if not files:
             raise UsageError(f"no episodes (*.npz) in {directory}; see docs/deva.md for the format")
-        self.future, self.stride, self.chunk = future_frames, stride, chunk
+        self.future, self.stride, self.chunk, self.delta_dims = future_frames, stride, chunk, list(delta_dims)
         self.episodes = []
         for f in files:
             ep = read_episode(f, cameras)
@@ -89,13 +93,33 @@ class EpisodeDataset:
         self.index = [(e, t) for e, ep in enumerate(self.episodes) for t in range(len(ep["actions"]))]
         self.has_affordance = all("affordance" in ep for ep in self.episodes)
         self.has_depth = all("depth" in ep for ep in self.episodes)
-        self.action_norm = Normalizer.fit(np.concatenate([ep["actions"] for ep in self.episodes]))
-        self.state_norm = Normalizer.fit(np.concatenate([ep["state"] for ep in self.episodes]), symmetric=())
+        self.files = [f for f in files]
+        self.action_norm = Normalizer.fit(np.concatenate([self._chunk_rows(ep) for ep in self.episodes]), mode=norm)
+        self.state_norm = Normalizer.fit(np.concatenate([ep["state"] for ep in self.episodes]), mode=norm, symmetric=())
         self.depth_scale = 1.0
         if self.has_depth:
             d = np.concatenate([ep["depth"].ravel() for ep in self.episodes])
             d = d[np.isfinite(d) & (d > 0)]
             self.depth_scale = float(np.percentile(d, 99)) if d.size else 1.0
+
+    def _chunk_rows(self, ep) -> np.ndarray:
+        """Every action the samples of ``ep`` hold (relative on the delta dims), as rows to fit on."""
+        if not self.delta_dims:
+            return ep["actions"]
+        n = len(ep["actions"])
+        idx = np.minimum(np.arange(n)[:, None] + np.arange(self.chunk)[None], n - 1)
+        rows = ep["actions"][idx].astype(np.float64)
+        rows[..., self.delta_dims] -= ep["state"][:, None, self.delta_dims]
+        return rows.reshape(-1, rows.shape[-1])
+
+    def split(self, fraction: float, seed: int = 0) -> tuple[list[int], list[int]]:
+        """(train, held-out) sample indices: ``fraction`` of the episodes (at least one when there
+        are two or more) held out, chosen by ``seed``."""
+        n = len(self.episodes)
+        k = 0 if n < 2 or fraction <= 0 else min(n - 1, max(1, int(round(fraction * n))))
+        held = set(np.random.default_rng(seed).permutation(n)[:k].tolist())
+        train = [i for i, (e, _) in enumerate(self.index) if e not in held]
+        return train, [i for i, (e, _) in enumerate(self.index) if e in held]
 
     def __len__(self) -> int:
         return len(self.index)
@@ -110,7 +134,9 @@ class EpisodeDataset:
         ep = self.episodes[e]
         n = len(ep["actions"])
         times = [min(t + k * self.stride, n - 1) for k in range(self.future + 1)]
-        acts = ep["actions"][[min(t + k, n - 1) for k in range(self.chunk)]]
+        acts = ep["actions"][[min(t + k, n - 1) for k in range(self.chunk)]].astype(np.float64)
+        if self.delta_dims:
+            acts[:, self.delta_dims] -= ep["state"][t][self.delta_dims]
         aff = ep["affordance"][times].clip(0, 1) if self.has_affordance else None
         depth = valid = None
         if self.has_depth:
@@ -120,3 +146,37 @@ class EpisodeDataset:
         return Sample(frames=ep["frames"][times], actions=self.action_norm.normalize(acts),
                       state=self.state_norm.normalize(ep["state"][t]), instruction=ep["instruction"],
                       affordance=aff, depth=depth, depth_valid=valid)
+
+
+def dataset_spec(directory: Path) -> dict:
+    """What the episodes in ``directory`` hold: ``cameras`` (``dataset.json``'s order when it names
+    them, else the sorted ``images_*`` keys), ``action_dim`` and ``state_dim`` (from the arrays)."""
+    directory = Path(directory)
+    files = sorted(f for f in directory.glob("*.npz") if not f.name.endswith(".tmp.npz"))
+    if not files:
+        raise UsageError(f"no episodes (*.npz) in {directory}; see docs/deva.md for the format")
+    try:
+        with np.load(files[0], allow_pickle=False) as z:
+            keys = list(z.files)
+            dims = {k: (z[k].shape[1] if z[k].ndim == 2 else None) for k in ("actions", "state") if k in z.files}
+    except (OSError, ValueError) as e:
+        raise UsageError(f"{files[0]}: not a readable npz episode ({e})") from None
+    missing = [k for k in ("actions", "state") if dims.get(k) is None]
+    if missing:
+        raise UsageError(f"{files[0]}: no 2-D {missing[0]!r} array (T, dim)")
+    have = sorted(k[len("images_"):] for k in keys if k.startswith("images_"))
+    cameras = have
+    index = directory / "dataset.json"
+    if index.is_file():
+        import json
+
+        try:
+            listed = json.loads(index.read_text()).get("cameras") or {}
+        except (json.JSONDecodeError, AttributeError):
+            listed = {}
+        orders = {tuple(v) for v in (listed.values() if isinstance(listed, dict) else [listed]) if v}
+        if len(orders) == 1 and sorted(next(iter(orders))) == have:
+            cameras = list(next(iter(orders)))
+    if not cameras:
+        raise UsageError(f"{files[0]}: no images_<camera> arrays (record with a suite that renders cameras)")
+    return {"cameras": cameras, "action_dim": int(dims["actions"]), "state_dim": int(dims["state"])}

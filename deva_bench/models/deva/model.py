@@ -1,13 +1,17 @@
 """DevaModel: video expert + action expert + physical-guidance decoders + fusion.
 
-``losses(batch, stage)`` computes the training objective of stage 1 (video + decoders) or stage 2
-(+ action expert, decoders frozen but their losses and guidance kept). ``sample(...)`` draws the
-future video latents (EDM, Euler on the Karras schedule) and the action chunk (flow matching,
-Euler) jointly from Gaussian noise: every step runs the video expert once and the action expert
-on its features.
+``losses(batch, phase)`` computes the training objective of phase ``"tokenizer"`` (the tiny VAE's
+reconstruction, trained first and then frozen), stage 1 (video + decoders on fixed latents) or
+stage 2 (+ action expert, decoders frozen but their losses and guidance kept). ``sample(...)``
+draws the future video latents (EDM, Euler on the Karras schedule) and the action chunk (flow
+matching, Euler) jointly from Gaussian noise: every step runs the video expert once and the action
+expert on its features (``video_features="final_step"``: the video is denoised first and the action
+expert reads the final step's features). The config's ``variant`` decides which pieces exist
+(see :mod:`deva_bench.models.deva.config`).
 """
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import torch
@@ -15,9 +19,10 @@ import torch.nn.functional as F
 from torch import nn
 
 from deva_bench.models.deva import losses as L
-from deva_bench.models.deva.action_dit import ActionDiT
+from deva_bench.models.deva.action_dit import ActionDiT, UnifiedActionHead
 from deva_bench.models.deva.config import DevaConfig
 from deva_bench.models.deva.dpt import DPTDecoder
+from deva_bench.models.deva.layers import Mlp
 from deva_bench.models.deva.text import build_text_encoder
 from deva_bench.models.deva.tokenizer import build_tokenizer
 from deva_bench.models.deva.video_dit import VideoDiT
@@ -39,25 +44,49 @@ class Batch:
 
 
 class Fusion(nn.Module):
-    """Concatenate video tokens with both decoders' stage-3 features (resampled to the token grid)
-    and project to the text width: guidance tokens for the action expert's cross-attention."""
+    """Concatenate video tokens with the enabled decoders' stage-3 features (resampled to the token
+    grid) and project to the text width: guidance tokens for the action expert's cross-attention."""
 
     def __init__(self, cfg: DevaConfig):
         super().__init__()
-        c_in = cfg.video.dim + cfg.affordance.channels + cfg.depth.channels
+        c_in = cfg.video.dim + sum(d.channels for d in (cfg.affordance, cfg.depth) if d.enabled)
         self.norm = nn.LayerNorm(c_in)
         self.mlp = nn.Sequential(nn.Linear(c_in, cfg.fusion_hidden), nn.GELU(approximate="tanh"),
                                  nn.Linear(cfg.fusion_hidden, cfg.text.dim))
 
-    def forward(self, video_tokens, aff3, dep3, grid):
+    def forward(self, video_tokens, stage3: list, grid):
         t, gh, gw = grid
         def to_tokens(f):  # (B, T, C, h', w') → (B, T*gh*gw, C)
             b = f.shape[0]
             f = F.adaptive_avg_pool2d(f.flatten(0, 1), (gh, gw)).unflatten(0, (b, t))
-            return f.permute(0, 1, 3, 4, 2).reshape(b, t * gh * gw, -1)
-        x = torch.cat([video_tokens, to_tokens(aff3).to(video_tokens.dtype), to_tokens(dep3).to(video_tokens.dtype)],
-                      dim=-1)
+            return f.permute(0, 1, 3, 4, 2).reshape(b, t * gh * gw, -1).to(video_tokens.dtype)
+        x = torch.cat([video_tokens, *[to_tokens(f) for f in stage3]], dim=-1)
         return self.mlp(self.norm(x))
+
+
+class ObservationEmbed(nn.Module):
+    """The ``action_only`` variant's view of the scene (there is no video expert): the current
+    frame's latent patches projected to the video width, with a learned position and an MLP."""
+
+    def __init__(self, cfg: DevaConfig):
+        super().__init__()
+        c, p, d = cfg.tokenizer.latent_channels, cfg.video.patch, cfg.video.dim
+        self.p = p
+        self.proj = nn.Linear(c * p * p, d)
+        self.pos = nn.Parameter(torch.randn((cfg.image_size[0] // 16) * (cfg.image_size[1] // 16), d) * 0.02)
+        self.mlp = Mlp(d, 2.0)
+
+    def forward(self, cond: torch.Tensor) -> torch.Tensor:
+        """``cond`` (B, C, 1, h, w) → tokens (B, h/p * w/p, D)."""
+        b, c, _, hh, ww = cond.shape
+        p = self.p
+        x = cond[:, :, 0].reshape(b, c, hh // p, p, ww // p, p).permute(0, 2, 4, 1, 3, 5).reshape(b, -1, c * p * p)
+        x = self.proj(x) + self.pos[: x.shape[1]]
+        return x + self.mlp(x)
+
+
+def _no_grad_if(flag: bool):
+    return torch.no_grad() if flag else contextlib.nullcontext()
 
 
 class DevaModel(nn.Module):
@@ -66,22 +95,34 @@ class DevaModel(nn.Module):
         self.cfg = cfg.validate()
         self.tokenizer = build_tokenizer(cfg.tokenizer)
         self.text = build_text_encoder(cfg.text)
-        self.video = VideoDiT(cfg)
-        self.action = ActionDiT(cfg)
-        self.affordance = DPTDecoder(cfg.affordance, cfg.video.dim, cfg.text.dim)
-        self.depth = DPTDecoder(cfg.depth, cfg.video.dim, cfg.text.dim)
-        self.fusion = Fusion(cfg)
+        self.video = VideoDiT(cfg) if cfg.has_video else None
+        self.observation = None if cfg.has_video else ObservationEmbed(cfg)
+        self.action = UnifiedActionHead(cfg) if cfg.variant == "unified" else ActionDiT(cfg)
+        self.affordance = (DPTDecoder(cfg.affordance, cfg.video.dim, cfg.text.dim)
+                           if cfg.has_video and cfg.affordance.enabled else None)
+        self.depth = DPTDecoder(cfg.depth, cfg.video.dim, cfg.text.dim) if cfg.has_video and cfg.depth.enabled else None
+        self.fusion = Fusion(cfg) if cfg.guidance else None
 
-    # -- groups of parameters, for the two stages --------------------------------------------------
-    def stage_modules(self, stage: int) -> tuple[list[nn.Module], list[nn.Module]]:
-        """(trained, frozen) modules of a stage. Frozen tokenizer / text encoders are never trained."""
-        learn_tok = [m for m in (self.tokenizer, self.text) if getattr(m, "trainable", True)]
-        if stage == 1:
-            return [self.video, self.affordance, self.depth, *learn_tok], [self.action, self.fusion]
-        learn_text = [self.text] if getattr(self.text, "trainable", True) else []
-        return [self.video, self.action, self.fusion, *learn_text], [self.tokenizer, self.affordance, self.depth]
+    # -- groups of parameters, for the phases ------------------------------------------------------
+    def stage_modules(self, stage) -> tuple[list[nn.Module], list[nn.Module]]:
+        """(trained, frozen) modules of a phase: ``"tokenizer"``, 1 or 2. The tokenizer trains only in
+        its own phase; frozen tokenizer / text encoders are never trained; stage 2 freezes the
+        decoders (and the video expert with ``freeze_video``)."""
+        def present(*ms):
+            return [m for m in ms if m is not None]
+        text = self.text if getattr(self.text, "trainable", True) else None
+        every = present(self.tokenizer, self.text, self.video, self.observation, self.action, self.affordance,
+                        self.depth, self.fusion)
+        if stage == "tokenizer":
+            train = present(self.tokenizer) if getattr(self.tokenizer, "trainable", False) else []
+        elif stage == 1:
+            train = present(self.video, self.affordance, self.depth, text)
+        else:
+            train = present(None if self.cfg.freeze_video else self.video, self.observation, self.action,
+                            self.fusion, text)
+        return train, [m for m in every if all(m is not t for t in train)]
 
-    def set_stage(self, stage: int) -> list[nn.Parameter]:
+    def set_stage(self, stage) -> list[nn.Parameter]:
         """Freeze/unfreeze for ``stage``; returns the trainable parameters."""
         train, frozen = self.stage_modules(stage)
         for m in frozen:
@@ -97,45 +138,84 @@ class DevaModel(nn.Module):
         return tokens, mask, pooled
 
     def guidance(self, feats, grid, pooled, head: bool = True):
-        """Run both decoders and the fusion on the video features: (aff logits, depth out, fusion
-        tokens); ``head=False`` skips the full-resolution outputs (None)."""
-        aff_out, aff3 = self.affordance([feats[i] for i in self.cfg.affordance.blocks], grid, pooled, head)
-        dep_out, dep3 = self.depth([feats[i] for i in self.cfg.depth.blocks], grid, pooled, head)
-        fused = self.fusion(feats[-1], aff3, dep3, grid)
-        return aff_out, dep_out, fused
+        """Run the enabled decoders and the fusion on the video features: (aff logits, depth out,
+        fusion tokens), None for what the config leaves out; ``head=False`` skips the
+        full-resolution outputs (None)."""
+        outs, stage3 = {}, []
+        for name, dec in (("affordance", self.affordance), ("depth", self.depth)):
+            if dec is not None:
+                out, s3 = dec([feats[i] for i in dec.cfg.blocks], grid, pooled, head)
+                outs[name] = out
+                stage3.append(s3)
+        fused = self.fusion(feats[-1], stage3, grid) if self.fusion is not None else None
+        return outs.get("affordance"), outs.get("depth"), fused
+
+    def cross_features(self, feats, cond):
+        """What each of the action expert's cross-attention layers reads: the configured video blocks,
+        or (``action_only``) the current frame's embedded latent patches for every layer."""
+        if self.video is None:
+            tokens = self.observation(cond)
+            return [tokens] * len(self.cfg.video_layers)
+        return [feats[i] for i in self.cfg.video_layers]
 
     # -- training ----------------------------------------------------------------------------------
-    def losses(self, batch: Batch, stage: int, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-        """The stage's loss terms and their weighted ``total``."""
+    def tokenizer_loss(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """The tiny tokenizer's reconstruction (L1), its own phase before stage 1."""
+        recon = F.l1_loss(self.tokenizer.decode(self.tokenizer.encode(batch.frames)), batch.frames)
+        return {"recon": recon, "total": self.cfg.loss.w_recon * recon}
+
+    def losses(self, batch: Batch, stage, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """The phase's loss terms and their weighted ``total``."""
+        if stage == "tokenizer":
+            return self.tokenizer_loss(batch)
         cfg, w = self.cfg, self.cfg.loss
         dev = batch.frames.device
         out: dict[str, torch.Tensor] = {}
-        latents = self.tokenizer.encode(batch.frames)
-        if stage == 1 and getattr(self.tokenizer, "trainable", False):
-            out["recon"] = F.l1_loss(self.tokenizer.decode(latents), batch.frames)
-        latents = latents.detach()     # the diffusion loss must not shape the latent space
+        with torch.no_grad():          # the tokenizer is frozen: fixed latents
+            latents = self.tokenizer.encode(batch.frames)
         cond, target = latents[:, :, :1], latents[:, :, 1:]
         b = target.shape[0]
+        text, mask, pooled = self.encode_text(batch.instructions)
+        if stage == 2:
+            t = torch.rand(b, device=dev, generator=generator)
+            eps = torch.randn(batch.actions.shape, device=dev, generator=generator)
+            noisy_a = (1 - t[:, None, None]) * batch.actions + t[:, None, None] * eps
+        if self.video is None:
+            if stage != 2:
+                raise ValueError("variant 'action_only' has no video expert: only stage 2 trains it")
+            vel = self.action(noisy_a, t, batch.state, self.cross_features(None, cond), text, mask, None)
+            out["action"] = L.flow_loss(vel, eps, batch.actions)
+            out["total"] = w.w_action * out["action"]
+            return out
+        frozen = stage == 2 and cfg.freeze_video
         sigma = (torch.randn(b, device=dev, generator=generator) * cfg.video.p_std + cfg.video.p_mean).exp()
         noise = torch.randn(target.shape, device=dev, generator=generator)
-        text, mask, pooled = self.encode_text(batch.instructions)
-        denoised, feats, grid = self.video(target + sigma[:, None, None, None, None] * noise, cond, sigma, text, mask)
-        out["video"] = L.edm_loss(denoised, target, sigma, cfg.video.sigma_data)
-        aff_out, dep_out, fused = self.guidance(feats, grid, pooled)
-        if batch.affordance is not None:
+        unified = cfg.variant == "unified" and stage == 2
+        extra = self.action.embed(noisy_a, t, batch.state) if unified else None
+        with _no_grad_if(frozen):
+            denoised, feats, grid, act_h = self.video(target + sigma[:, None, None, None, None] * noise, cond, sigma,
+                                                      text, mask, extra)
+        if not frozen:
+            out["video"] = L.edm_loss(denoised, target, sigma, cfg.video.sigma_data)
+        aff_out, dep_out, fused = self.guidance(feats, grid, pooled, head=not frozen)
+        if aff_out is not None and batch.affordance is not None:
             out["affordance"] = L.affordance_loss(aff_out[:, :, 0], batch.affordance, sigma, w.aff_pos_weight)
-        if batch.depth is not None:
+        if dep_out is not None and batch.depth is not None:
             valid = batch.depth_valid if batch.depth_valid is not None else torch.ones_like(batch.depth)
             out["depth"] = L.depth_loss(torch.sigmoid(dep_out[:, :, 0]), dep_out[:, :, 1], batch.depth, valid,
                                         sigma, w.w_grad)
         if stage == 2:
-            t = torch.rand(b, device=dev, generator=generator)
-            eps = torch.randn(batch.actions.shape, device=dev, generator=generator)
-            noisy = (1 - t[:, None, None]) * batch.actions + t[:, None, None] * eps
-            vel = self.action(noisy, t, batch.state, [feats[i] for i in cfg.video_layers], text, mask, fused)
+            if unified:
+                vel = self.action.readout(act_h)
+            else:
+                if cfg.video_features == "final_step":   # the features of the final denoising step (sigma_min)
+                    s_min = torch.full((b,), cfg.video.sigma_min, device=dev)
+                    with _no_grad_if(frozen):
+                        _, feats, grid, _ = self.video(target + cfg.video.sigma_min * noise, cond, s_min, text, mask)
+                    fused = self.guidance(feats, grid, pooled, head=False)[2]
+                vel = self.action(noisy_a, t, batch.state, self.cross_features(feats, cond), text, mask, fused)
             out["action"] = L.flow_loss(vel, eps, batch.actions)
-        weights = {"recon": w.w_recon, "video": w.w_video, "affordance": w.w_aff, "depth": w.w_depth,
-                   "action": w.w_action}
+        weights = {"video": w.w_video, "affordance": w.w_aff, "depth": w.w_depth, "action": w.w_action}
         out["total"] = sum(weights[k] * v for k, v in out.items())
         return out
 
@@ -152,8 +232,23 @@ class DevaModel(nn.Module):
         if latent_hw is None:
             f = cfg.tokenizer.spatial_factor
             latent_hw = (cfg.image_size[0] // f, cfg.image_size[1] // f)
-        return ((batch, cfg.tokenizer.latent_channels, cfg.video.future_frames, *latent_hw),
+        return ((batch, cfg.tokenizer.latent_channels, cfg.predicted_frames, *latent_hw),
                 (batch, cfg.action.chunk, cfg.action.action_dim))
+
+    @torch.no_grad()
+    def sample_video(self, frames: torch.Tensor, instructions: list[str], steps: int | None = None,
+                     generator: torch.Generator | None = None) -> torch.Tensor:
+        """Future latents (B, C, F, h, w) sampled from noise by the video expert alone (EDM Euler)."""
+        cond = self.tokenizer.encode(frames[:, None])
+        n = steps or self.cfg.sample_steps
+        sig = self.sigmas(n).to(frames.device)
+        x = torch.randn(self.noise_shapes(cond.shape[0], cond.shape[-2:])[0], device=frames.device,
+                        generator=generator) * sig[0]
+        text, mask, _ = self.encode_text(instructions)
+        for i in range(n):
+            denoised = self.video(x, cond, sig[i].expand(x.shape[0]), text, mask)[0]
+            x = x + (sig[i + 1] - sig[i]) * (x - denoised) / sig[i]
+        return x
 
     @torch.no_grad()
     def sample(self, frames: torch.Tensor, state: torch.Tensor, instructions: list[str],
@@ -162,8 +257,9 @@ class DevaModel(nn.Module):
         """Joint sampling from noise. ``frames`` (B, 3, H, W) in [-1, 1] (the tiled current frame);
         ``init_noise``: unit Gaussian (video latents, actions) to start from instead of drawing it.
 
-        Returns ``actions`` (B, chunk, A) normalised, ``frames`` (B, F, 3, H, W) predicted future
-        frames in [-1, 1], ``affordance`` and ``depth`` (B, 1+F, H, W) in [0, 1]."""
+        Returns ``actions`` (B, chunk, A) normalised and, with a video expert, ``frames``
+        (B, F, 3, H, W) predicted future frames in [-1, 1], and ``affordance`` / ``depth``
+        (B, 1+F, H, W) in [0, 1] where the decoder exists (else None)."""
         cfg = self.cfg
         n = steps or cfg.sample_steps
         dev = frames.device
@@ -176,13 +272,30 @@ class DevaModel(nn.Module):
             init_noise = tuple(torch.randn(s, device=dev, generator=generator) for s in init_noise)
         x, a = init_noise[0].to(dev) * sig[0], init_noise[1].to(dev)
         text, mask, pooled = self.encode_text(instructions)
+        if self.video is None:
+            tokens = self.cross_features(None, cond)
+            for i in range(n):
+                a = a + (ts[i + 1] - ts[i]) * self.action(a, ts[i].expand(b), state, tokens, text, mask, None)
+            return {"actions": a, "frames": None, "affordance": None, "depth": None}
+        unified, final_step = cfg.variant == "unified", cfg.video_features == "final_step"
+        aff_out = dep_out = None
         for i in range(n):
-            s = sig[i].expand(b)
-            denoised, feats, grid = self.video(x, cond, s, text, mask)
-            aff_out, dep_out, fused = self.guidance(feats, grid, pooled, head=(i == n - 1))
-            vel = self.action(a, ts[i].expand(b), state, [feats[k] for k in cfg.video_layers], text, mask, fused)
+            last = i == n - 1
+            extra = self.action.embed(a, ts[i].expand(b), state) if unified else None
+            denoised, feats, grid, act_h = self.video(x, cond, sig[i].expand(b), text, mask, extra)
+            fused = None
+            if last or (self.fusion is not None and not final_step):
+                aff_out, dep_out, fused = self.guidance(feats, grid, pooled, head=last)
+            if unified:
+                a = a + (ts[i + 1] - ts[i]) * self.action.readout(act_h)
+            elif not final_step:
+                vel = self.action(a, ts[i].expand(b), state, self.cross_features(feats, cond), text, mask, fused)
+                a = a + (ts[i + 1] - ts[i]) * vel
             x = x + (sig[i + 1] - sig[i]) * (x - denoised) / sig[i]
-            a = a + (ts[i + 1] - ts[i]) * vel
-        video = self.tokenizer.decode(x)
-        return {"actions": a, "frames": video, "affordance": torch.sigmoid(aff_out[:, :, 0]),
-                "depth": torch.sigmoid(dep_out[:, :, 0])}
+        if final_step:   # the action expert reads the final video step's features at every flow step
+            cross = self.cross_features(feats, cond)
+            for i in range(n):
+                a = a + (ts[i + 1] - ts[i]) * self.action(a, ts[i].expand(b), state, cross, text, mask, fused)
+        return {"actions": a, "frames": self.tokenizer.decode(x),
+                "affordance": None if aff_out is None else torch.sigmoid(aff_out[:, :, 0]),
+                "depth": None if dep_out is None else torch.sigmoid(dep_out[:, :, 0])}

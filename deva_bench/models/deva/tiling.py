@@ -1,5 +1,6 @@
-"""Multi-view tiling into one frame (numpy): LIBERO 2 views side by side, RoboCasa 3 views in a
-2×2 grid with a blank tile, YAM 3 views side by side; and the inverse for per-camera outputs."""
+"""Multi-view tiling into one frame (numpy): one view alone (``single``: Meta-World), LIBERO 2 views
+side by side, RoboCasa 3 views in a 2×2 grid with a blank tile, YAM 3 views side by side; and the
+inverse for per-camera outputs."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,13 +8,24 @@ import numpy as np
 from deva_bench.errors import UsageError
 
 # layout -> (rows, cols, number of views); views fill row-major, remaining tiles stay blank.
-LAYOUTS = {"libero": (1, 2, 2), "robocasa": (2, 2, 3), "yam": (1, 3, 3)}
+LAYOUTS = {"single": (1, 1, 1), "libero": (1, 2, 2), "robocasa": (2, 2, 3), "yam": (1, 3, 3)}
 
 
 def _layout(name: str):
     if name not in LAYOUTS:
         raise UsageError(f"unknown tiling layout {name!r}; valid: {', '.join(LAYOUTS)}")
     return LAYOUTS[name]
+
+
+def layout_for(n_views: int, preferred: str | None = None) -> str:
+    """The layout tiling ``n_views`` views: ``preferred`` if it takes that many, else the first that does."""
+    if preferred in LAYOUTS and LAYOUTS[preferred][2] == n_views:
+        return preferred
+    for name, (_, _, n) in LAYOUTS.items():
+        if n == n_views:
+            return name
+    raise UsageError(f"no tiling layout for {n_views} camera view(s); layouts: "
+                     + ", ".join(f"{k} ({v[2]})" for k, v in LAYOUTS.items()))
 
 
 def tile_shape(layout: str, size: tuple[int, int]) -> tuple[int, int]:

@@ -33,10 +33,14 @@ class VideoDiT(nn.Module):
         c_in = 1 / (s ** 2 + sd ** 2).sqrt()
         return c_skip, c_out, c_in, sigma.float().log() / 4
 
-    def forward(self, noisy: torch.Tensor, cond: torch.Tensor, sigma: torch.Tensor, text, text_mask):
+    def forward(self, noisy: torch.Tensor, cond: torch.Tensor, sigma: torch.Tensor, text, text_mask,
+                extra_tokens: torch.Tensor | None = None):
         """``noisy`` (B, C, F, h, w) future latents at noise ``sigma`` (B,); ``cond`` (B, C, 1, h, w).
+        ``extra_tokens`` (B, M, D) (the ``unified`` variant's action tokens) join the sequence of every
+        block (no rotary position: angle 0).
 
-        Returns (denoised future latents (B, C, F, h, w), [block features (B, N, D)], token grid (T, h', w')).
+        Returns (denoised future latents (B, C, F, h, w), [block features (B, N, D)] of the video
+        tokens, token grid (T, h', w'), the last block's output for ``extra_tokens`` or None).
         """
         c_skip, c_out, c_in, c_noise = self.precond(sigma)
         x = torch.cat([cond, (c_in * noisy).to(cond.dtype)], dim=2)
@@ -46,13 +50,17 @@ class VideoDiT(nn.Module):
         h = self.patch_embed(tokens)
         emb, lora = self.t_embed(c_noise * 250.0)
         rope = rope_3d(*grid, self.cfg.dim // self.cfg.heads, device=h.device)
+        n = h.shape[1]
+        if extra_tokens is not None:
+            h = torch.cat([h, extra_tokens.to(h.dtype)], dim=1)
+            rope = torch.cat([rope, rope.new_zeros(extra_tokens.shape[1], rope.shape[1])])
         feats = []
         for blk in self.blocks:
             h = blk(h, emb, lora, context=text, key_mask=text_mask, rope=rope)
-            feats.append(h)
-        out = self.unpatchify(self.final(h, emb, lora), grid)[:, :, 1:]
+            feats.append(h[:, :n])
+        out = self.unpatchify(self.final(h[:, :n], emb, lora), grid)[:, :, 1:]
         denoised = c_skip * noisy.float() + c_out * out.float()
-        return denoised, feats, grid
+        return denoised, feats, grid, (h[:, n:] if extra_tokens is not None else None)
 
     def patchify(self, x: torch.Tensor):
         b, c, t, hh, ww = x.shape
