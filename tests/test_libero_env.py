@@ -154,3 +154,36 @@ def test_bit_identical_to_a_raw_hf_libero_loop():
         assert all(np.array_equal(img_a[c], img_b[c]) for c in cams), f"images differ at step {i}"
         assert np.array_equal(st_a, st_b), f"state differs at step {i}: {st_a} vs {st_b}"
         assert (r_a, d_a) == (r_b, d_b), i
+
+
+def test_render_next_false_skips_camera_renders_and_nothing_else():
+    """A chunked policy (execute 5) reads every 5th observation: with ``render_next`` False on the
+    other steps their observations carry no images, and the ones read are bit-identical to the
+    render-every-step path, as are every state, reward, flag and info."""
+    import time
+
+    env = deva_bench.make("libero_spatial", 0, resolution=(128, 128))
+    u = env.unwrapped
+    actions = np.random.default_rng(1).uniform(-1, 1, (15, 7))
+
+    def rollout(lazy):
+        obs, _ = env.reset(seed=2, options={"init_state": 4})
+        out, t0 = [(obs, None)], time.perf_counter()
+        for i, a in enumerate(actions):
+            if lazy:
+                u.render_next = (i + 1) % 5 == 0
+            obs, r, term, trunc, info = env.step(a)
+            out.append((obs, (r, term, trunc, info)))
+        return out, time.perf_counter() - t0
+
+    try:
+        (full, t_full), (lazy, t_lazy) = rollout(False), rollout(True)
+    finally:
+        env.close()
+    print(f"15 steps: every step rendered {t_full:.2f} s, every 5th {t_lazy:.2f} s")
+    for i, ((a, ra), (b, rb)) in enumerate(zip(full, lazy)):
+        assert np.array_equal(a["state"], b["state"]) and ra == rb, i
+        if i % 5 == 0:
+            assert all(np.array_equal(a["images"][c], b["images"][c]) for c in u.cameras), f"images differ at {i}"
+        else:
+            assert "images" not in b, i

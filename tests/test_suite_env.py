@@ -23,6 +23,7 @@ class ToyEnv(SuiteEnv):
 
     SIMULATOR = "toy"
     FAST_RENDER = False
+    LAZY_RENDER = True
 
     def __init__(self, suite="toy", task=0, resolution=None, cameras=None, max_steps=None, render_mode="rgb_array"):
         self._setup(suite, task, resolution=resolution, cameras=cameras, max_steps=max_steps, render_mode=render_mode)
@@ -163,6 +164,26 @@ def test_success_terminates_and_cameras_are_selectable(suites):
         if term:
             break
     assert term and not trunc and reward == 1.0 and info[SUCCESS] is True
+
+
+def test_render_next_false_gives_no_images_for_that_step_only(suites):
+    env = ToyEnv("toy", 0)
+    env.reset(seed=0)
+    n = env.renders
+    env.render_next = False
+    obs, _, _, _, info = env.step(np.array([1.0, 0.0]))
+    assert "images" not in obs and env.renders == n and env.render() is None  # no blank frame passed on
+    assert env.render_next is True and obs["state"].shape == (1,) and SUCCESS in info and info["steps"] == 1
+    obs, *_ = env.step(np.zeros(2))
+    assert set(obs["images"]) == {"top"} and env.renders == n + 1 and env.render() is not None
+
+    class Eager(ToyEnv):
+        LAZY_RENDER = False  # a class that cannot skip renders ignores the flag
+
+    env = Eager("toy", 0)
+    env.reset(seed=0)
+    env.render_next = False
+    assert set(env.step(np.zeros(2))[0]["images"]) == {"top"}
 
 
 # -- class-level hooks: what the runner asks instead of inspecting constructors -------------------

@@ -14,10 +14,13 @@ It owns what every suite env does the same way:
   :meth:`assets_status`, :meth:`reset_description`), reached from a suite's ``env_entry_point``
   through :func:`suite_env_class`, which accepts only SuiteEnv subclasses.
 
-Rendering: ``render_next`` says whether the observation the next ``step`` returns will have its
-images read. Every env renders every step today (``render_next`` stays True); an env that can skip
-camera renders implements :meth:`_cameras_off` (robosuite envs: :mod:`deva_bench.envs.robosuite_cameras`),
-which the settle steps already use.
+Rendering: set ``env.unwrapped.render_next = False`` before a ``step`` whose observation's images
+will not be read. A class with ``LAZY_RENDER`` (LIBERO, LIBERO-Plus) then steps with its cameras off
+(:meth:`_cameras_off`; robosuite envs: :mod:`deva_bench.envs.robosuite_cameras`, which the settle
+steps use too) and returns that observation WITHOUT an ``images`` key, so no blank or stale frame
+can be passed on as if it were one; physics, state, success and info are untouched. The flag holds
+for one step (it is True again after every step and reset); classes without ``LAZY_RENDER`` ignore
+it and render every step. Default: every step rendered.
 """
 from __future__ import annotations
 
@@ -53,6 +56,7 @@ class SuiteEnv(gym.Env):
     SELECTABLE_CAMERAS: ClassVar[bool] = True  # takes ``cameras=`` (the runner passes the policy's)
     FAST_RENDER: ClassVar[bool] = False       # takes ``fast_render=True`` (cheaper renderer, other pixels)
     SIM_ATTR: ClassVar[str] = "sim"           # the attribute holding the simulator (closed by ``close``)
+    LAZY_RENDER: ClassVar[bool] = False       # honours ``render_next = False`` (see the module docstring)
 
     protocol: SuiteProtocol
     task_index: int
@@ -60,7 +64,8 @@ class SuiteEnv(gym.Env):
     max_steps: int
     cameras: tuple[str, ...]
     instruction: str = ""
-    render_next: bool = True    # the next step's images will be read (see the module docstring)
+    render_next: bool = True    # the next step's images will be read (one step; see the module docstring)
+    _rendered: bool = True      # the last observation's images were rendered
     skip_settle_render: bool = True  # settle steps without camera renders where _cameras_off can
     fast_render: bool = False
 
@@ -147,6 +152,7 @@ class SuiteEnv(gym.Env):
         raw = self._settle(start)
         self._steps = 0
         self._last_raw = raw
+        self._rendered, self.render_next = True, True
         info = self._reset_info(raw)
         extra = self._episode_extra()
         if extra is not None:
@@ -155,16 +161,19 @@ class SuiteEnv(gym.Env):
 
     def step(self, action):
         a = self._action(action)
-        with self._cameras_off(not self.render_next):
+        rendered = self.render_next or not self.LAZY_RENDER
+        self.render_next = True
+        with self._cameras_off(not rendered):
             raw, result = self._sim_step(a)
         self._steps += 1
-        self._last_raw = raw
+        self._last_raw, self._rendered = raw, rendered
         reward, success, info = self._outcome(result)
         truncated = (not success) and self._steps >= self.max_steps
         return self._observation(raw), float(reward), bool(success), truncated, info
 
     def render(self):
-        if self._last_raw is None or not self.cameras:
+        """The first camera's image of the last observation (None if it was not rendered)."""
+        if self._last_raw is None or not self.cameras or not self._rendered:
             return None
         return self._image(self._last_raw, self.cameras[0])
 
@@ -235,8 +244,9 @@ class SuiteEnv(gym.Env):
         return raw
 
     def _observation(self, raw: Any) -> dict[str, Any]:
-        return {"images": {c: self._image(raw, c) for c in self.cameras}, "state": self._state(raw),
-                "instruction": self.instruction}
+        """images (only if rendered), state, instruction."""
+        obs = {"images": {c: self._image(raw, c) for c in self.cameras}} if self._rendered else {}
+        return {**obs, "state": self._state(raw), "instruction": self.instruction}
 
     def _info(self, success: bool, **extra: Any) -> dict[str, Any]:
         return {SUCCESS: bool(success), "steps": self._steps, "task_name": self.task_name, **extra}

@@ -31,6 +31,7 @@ __all__ = ["LiberoEnv", "ORIENTATIONS", "TEXT_CHARSET"]
 class LiberoEnv(SuiteEnv):
     SIMULATOR = "libero"  # the suites this class serves (``simulator:`` in their suite file)
     FAST_RENDER = True
+    LAZY_RENDER = True    # render_next = False: camera sensors blank for that step (robosuite_cameras)
 
     def __init__(self, suite: str = "libero_spatial", task: int = 0, resolution: tuple[int, int] | None = None,
                  cameras: tuple[str, ...] | None = None, max_steps: int | None = None,
@@ -137,7 +138,7 @@ class LiberoEnv(SuiteEnv):
         """Re-read sensors and re-render every camera from the current sim state (after a change
         made outside ``step``, e.g. a perturbation applied after reset)."""
         raw = self.sim.env._get_observations(force_update=True)
-        self._last_raw = raw
+        self._last_raw, self._rendered = raw, True
         return self._observation(raw)
 
     # -- helpers ---------------------------------------------------------------------------------

@@ -83,7 +83,7 @@ class LiberoPlusEnv(LiberoEnv):
 
     def _observation(self, raw: dict) -> dict[str, Any]:
         obs = super()._observation(raw)
-        if self.variant.axis == "noise" and "agentview" in obs["images"]:
+        if self.variant.axis == "noise" and "agentview" in obs.get("images", {}):  # no images: not rendered
             obs["images"]["agentview"] = corrupt(obs["images"]["agentview"], self.variant.params["index"],
                                                  seed=self._steps)
         return obs

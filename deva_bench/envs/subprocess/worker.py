@@ -4,7 +4,7 @@
 Reads requests from stdin and writes replies to the original stdout (frames of
 :mod:`~deva_bench.envs.subprocess.wire`); anything the simulator prints goes to stderr instead.
 Needs only numpy, pyyaml, gymnasium and the simulator stack; deva_bench comes from PYTHONPATH.
-Requests: ``make {suite, task, kwargs}``, ``reset {seed, options}``, ``step {action}``,
+Requests: ``make {suite, task, kwargs}``, ``reset {seed, options}``, ``step {action, render}``,
 ``render``, ``ping``, ``close``.
 """
 from __future__ import annotations
@@ -46,6 +46,7 @@ class Worker:
             obs, info = self.env.reset(seed=req.get("seed"), options=req.get("options"))
             return {"ok": True, "obs": obs, "info": info}
         if cmd == "step":
+            self.env.render_next = bool(req.get("render", True))
             obs, reward, terminated, truncated, info = self.env.step(req["action"])
             return {"ok": True, "obs": obs, "reward": float(reward), "terminated": bool(terminated),
                     "truncated": bool(truncated), "info": info}
