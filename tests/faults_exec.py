@@ -1,4 +1,5 @@
-"""Fault injection for the execution backends: env wrappers that kill or hang their own worker.
+"""Fault injection for the execution backends: env wrappers that kill or hang their own worker,
+and a policy that hangs (in the runner's process: it refuses to run inside pytest itself).
 
 They refuse to act in the process named by ``DEVA_TEST_PARENT_PID`` (the test's own) so a
 misconfigured test fails instead of killing pytest. ``DEVA_FAULT_ONCE=<path>``: fire only if <path> does not exist
@@ -10,6 +11,9 @@ import time
 from pathlib import Path
 
 import gymnasium as gym
+import numpy as np
+
+from deva_bench.policy.base import Policy, PolicySpec
 
 
 def _in_worker() -> bool:
@@ -72,3 +76,23 @@ class SlowSteps(gym.Wrapper):
 
 def slow_steps(env, protocol):
     return SlowSteps(env)
+
+
+class HangingPolicy(Policy):
+    """Zero actions; ``act`` sleeps forever once its batch holds a slot in episode ``hang_episode``
+    (a policy server that stopped answering). ``DEVA_FAULT_ONCE`` honoured, so a resume runs on."""
+
+    def __init__(self, action_dim: int = 4, hang_episode: int = 2):
+        self.spec = PolicySpec(action_dim=int(action_dim))
+        self.hang_episode = int(hang_episode)
+        self.episodes: dict[int, int] = {}
+
+    def reset(self, slot, episode):
+        self.episodes[slot] = episode.episode
+
+    def act(self, slots, observations):
+        if any(self.episodes.get(s) == self.hang_episode for s in slots) and _claim_once():
+            if not _in_worker():
+                raise RuntimeError("hanging policy used inside the test process")
+            time.sleep(3600)
+        return [np.zeros((1, self.spec.action_dim), np.float32) for _ in slots]

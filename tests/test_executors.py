@@ -86,3 +86,43 @@ def test_libero_worker_sigkilled_mid_episode(tmp_path, test_pid):
     assert res[0].error is None and res[2].error is None and res[0].steps == res[2].steps == 3
     man = json.loads((run / "manifest.json").read_text())
     assert man["status"] == "complete" and "hard" in man["execution"]["resets"]["libero_spatial"]
+
+
+def test_hung_policy_is_bounded_by_episode_timeout_and_resume_continues(tmp_path):
+    """Defect 8: a policy whose ``act`` never returns. With --episode-timeout 3 the episodes of the
+    stuck call become recorded errors, the run stops by itself with one line (exit 1), the manifest
+    says 'incomplete', and --resume finishes the rest (the policy answers the second time)."""
+    import subprocess
+    import time
+
+    from conftest import cli_env, deva_cmd
+
+    pol = tmp_path / "policies"
+    pol.mkdir()
+    (pol / "hanging.yaml").write_text('name: hanging\nadapter: "faults_exec:HangingPolicy"\n'
+                                      "takes_action_dim: true\nargs:\n  hang_episode: 2\nchunk:\n  execute: 1\n")
+    env = cli_env(DEVA_POLICIES_DIR=pol, DEVA_FAULT_ONCE=tmp_path / "fired", DEVA_TEST_PARENT_PID=os.getpid())
+    out = tmp_path / "run"
+    exe = ["--backend", "pool", "--workers", "1", "--episode-timeout", "3", "--no-progress", "--no-report"]
+    t0 = time.monotonic()
+    p = subprocess.run([*deva_cmd(), "run", "metaworld_mt50_state", "--policy", "hanging", "--tasks", "43",
+                        "--rollouts", "5", "--seeds", "0", "--max-steps", "20", "--out", str(out), *exe],
+                       capture_output=True, text=True, timeout=150, env=env, stdin=subprocess.DEVNULL)
+    took = time.monotonic() - t0
+    assert (tmp_path / "fired").exists()
+    err = [x for x in p.stderr.splitlines() if "error:" in x]
+    assert p.returncode == 1 and len(err) == 1 and "policy call" in err[0] and "--resume" in err[0], p.stderr[-3000:]
+    res = {r.key.episode: r for r in read_episodes(out)}
+    assert res[0].error is None and res[1].error is None and res[0].steps == res[1].steps == 20
+    assert res[2].error.startswith("policy call timed out after") and not res[2].success
+    assert 3 not in res and 4 not in res  # still queued when the run stopped
+    assert json.loads((out / "manifest.json").read_text())["status"] == "incomplete"
+    assert took < 120, took
+
+    p = subprocess.run([*deva_cmd(), "run", "--resume", str(out), *exe], capture_output=True, text=True,
+                       timeout=150, env=env, stdin=subprocess.DEVNULL)
+    assert p.returncode == 0, p.stderr[-3000:]
+    res = {r.key.episode: r for r in read_episodes(out)}
+    assert sorted(res) == [0, 1, 2, 3, 4] and res[4].error is None and res[4].steps == 20
+    assert res[2].error.startswith("policy call timed out after")  # kept: --retry-errors reruns it
+    assert json.loads((out / "manifest.json").read_text())["status"] == "complete"

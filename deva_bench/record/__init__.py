@@ -3,7 +3,8 @@
 ``make_recorder_factory(kind, options)`` returns what ``run_evaluation(recorder_factory=...)`` takes:
 a callable ``run_dir -> recorder``. A recorder gets ``start_episode(key, info, first_obs)``,
 ``log_step(t, obs, action, reward, info)`` and ``end_episode(result)`` from the runner (see
-``deva_bench.runner.rollout.StepRecorder``) and ``close()`` at the end of a run. Importing this
+``deva_bench.runner.episode.StepRecorder``) and ``close()`` at the end of a run; with several
+workers each extra runner slot records through a ``spawn()``-ed sibling. Importing this
 package is cheap: rerun and the video encoder are imported only when a recorder is created.
 """
 from __future__ import annotations
@@ -88,6 +89,10 @@ class Recorders:
 
     def __init__(self, recorders: list[Any]):
         self.recorders = recorders
+
+    def spawn(self) -> "Recorders":
+        """Siblings of each recorder, for another runner slot."""
+        return Recorders([r.spawn() for r in self.recorders])
 
     def start_episode(self, key, info, first_obs) -> None:
         for r in self.recorders:

@@ -66,6 +66,15 @@ class RerunRecorder:
         self._series_sent: set[str] = set()
         self.paths: list[Path] = []
         self._error: str | None = None
+        self._spawned: list[RerunRecorder] = []
+
+    def spawn(self) -> "RerunRecorder":
+        """A recorder for another runner slot (episodes recorded at the same time); its files are
+        listed in this one's ``paths``; closed by this one's ``close``."""
+        sib = RerunRecorder(self.run_dir, self.options)
+        sib.paths = self.paths
+        self._spawned.append(sib)
+        return sib
 
     # -- runner protocol ---------------------------------------------------------------------------
     def start_episode(self, key: EpisodeKey, info: EpisodeInfo, first_obs: dict) -> None:
@@ -150,6 +159,8 @@ class RerunRecorder:
 
     def close(self) -> None:
         """End of the run: close a file left open by an episode that never ended."""
+        for sib in self._spawned:
+            sib.close()
         if self._rec is not None:
             self._close_stream()
 

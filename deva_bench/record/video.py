@@ -89,14 +89,23 @@ class VideoRecorder:
         self._key: EpisodeKey | None = None
         self._cameras: list[str] = []
         self._frame_errors = 0
+        self._spawned: list[VideoRecorder] = []
+
+    def spawn(self) -> "VideoRecorder":
+        """A recorder for another runner slot (episodes recorded at the same time): its own
+        encoder, the same per-task video cap; closed by this one's ``close``."""
+        sib = VideoRecorder(self.run_dir, self.options)
+        sib._existing, sib._per_task = self._existing, self._per_task
+        self._spawned.append(sib)
+        return sib
 
     @property
     def written(self) -> list[Path]:
-        return list(self._encoder.written) if self._encoder else []
+        return [p for r in (self, *self._spawned) if r._encoder for p in r._encoder.written]
 
     @property
     def errors(self) -> list[str]:
-        return list(self._encoder.errors) if self._encoder else []
+        return [e for r in (self, *self._spawned) if r._encoder for e in r._encoder.errors]
 
     def _task_id(self, key: EpisodeKey) -> str:
         prefix = task_prefix(key.suite, key.task)
@@ -145,7 +154,9 @@ class VideoRecorder:
         self._key = None
 
     def close(self, timeout: float | None = 120.0) -> None:
-        """Wait for every queued video to be written."""
+        """Wait for every queued video (of this recorder and those it spawned) to be written."""
+        for sib in self._spawned:
+            sib.close(timeout)
         if self._encoder is not None:
             self._encoder.jobs.put(_STOP)
             self._encoder.join(timeout)

@@ -285,8 +285,6 @@ def run_evaluation(cfg: RunConfig | None = None, *, out: str | os.PathLike | Non
     is written; one process at a time holds a run directory (``run.lock``: a second one exits 2)."""
     exe = execution or ExecConfig()
     exe.validate()
-    if recorder_factory is not None and exe.backend != "inprocess":
-        raise UsageError(f"--record works with --backend inprocess only (not {exe.backend})")
     manifest: Manifest | None = None
     if resume is not None:
         run_dir = _resolve_run_dir(resume)
@@ -321,7 +319,8 @@ def _run_plan(plan: Plan, manifest: Manifest | None, run_dir: Path, run_id, exe:
     done = {k for k, r in finished.items() if not (retry_errors and r.error)}
     pending = [k for k in plan.keys if k.id not in done]
     job = Job(pending, {p.name: p for p in plan.protocols}, env_kwargs, plan.config.env_wrappers,
-              ChunkExecutor(plan.policy, execute=plan.policy_decl.execute))
+              ChunkExecutor(plan.policy, execute=plan.policy_decl.execute),
+              recorder=recorder_factory(run_dir) if recorder_factory else None)  # checked by open_backend
     backend = open_backend(exe, job)  # bad settings / unreachable cluster: raised before anything is written
     held.callback(backend.close)
     if manifest is None:
@@ -348,7 +347,6 @@ def _execute(plan: Plan, job: Job, backend, run_dir: Path, manifest: Manifest, f
     """Run the job on the backend; each result is appended to the store as it arrives."""
     store = EpisodeStore(run_dir)
     results = [finished[k.id] for k in plan.keys if k.id in done]
-    job.recorder = recorder_factory(run_dir) if recorder_factory else None
     bar = _progress(len(plan.keys), len(results), progress)
 
     def on_result(res: EpisodeResult) -> None:

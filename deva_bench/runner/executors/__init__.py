@@ -1,4 +1,5 @@
 """Execution backends: ``inprocess`` (default), ``pool`` (worker processes), ``ray`` (actors).
+All three are transports of one loop (``driver.drive``); in-process is its one-slot case.
 
 ``open_backend(cfg, job)`` starts the backend (workers, a Ray connection) and raises UsageError
 on bad settings *before* the runner writes anything; ``backend.run(job, sink)`` runs the job;
@@ -11,17 +12,13 @@ from deva_bench.runner.executors.base import BACKENDS, ExecConfig, Job, Sink
 
 
 class Backend:
-    """A started backend. ``transport`` is None for the in-process one."""
+    """A started backend: the shared driver over ``transport``."""
 
-    def __init__(self, cfg: ExecConfig, transport=None):
+    def __init__(self, cfg: ExecConfig, transport):
         self.cfg = cfg
         self.transport = transport
 
     def run(self, job: Job, sink: Sink) -> None:
-        if self.transport is None:
-            from deva_bench.runner.executors.inprocess import run_inprocess
-
-            return run_inprocess(job, sink)
         from deva_bench.runner.executors.driver import drive
 
         return drive(job, sink, self.transport, self.cfg)
@@ -35,11 +32,14 @@ class Backend:
 def open_backend(cfg: ExecConfig, job: Job) -> Backend:
     """Validate ``cfg`` and start the backend for ``job`` (never more workers than episodes)."""
     cfg.validate()
-    if cfg.backend == "inprocess" or not job.keys:
-        return Backend(cfg)
-    if job.recorder is not None:
-        raise UsageError(f"--record works with --backend inprocess only (not {cfg.backend})")
     n = min(cfg.workers, max(1, len(job.keys)))
+    if job.recorder is not None and n > 1 and not hasattr(job.recorder, "spawn"):
+        raise UsageError(f"this recorder ({type(job.recorder).__name__}) records one episode at a time: "
+                         f"use --workers 1")
+    if cfg.backend == "inprocess" or not job.keys:
+        from deva_bench.runner.executors.inprocess import LocalTransport
+
+        return Backend(cfg, LocalTransport(job.protocols, job.env_kwargs, job.wrappers))
     if cfg.backend == "pool":
         from deva_bench.runner.executors.pool import PoolTransport
 

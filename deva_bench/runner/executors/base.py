@@ -1,9 +1,8 @@
-"""What every execution backend gets (a ``Job``) and reports to (a ``Sink``), plus the
-per-episode bookkeeping shared by the backends that drive envs living in other processes."""
+"""What every execution backend gets (a ``Job``) and reports to (a ``Sink``); the episode
+bookkeeping itself is ``runner/episode.py``, the loop ``driver.py``."""
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 from deva_bench.errors import UsageError
@@ -23,7 +22,7 @@ class ExecConfig:
     backend: str = "inprocess"
     workers: int = 1
     address: str | None = None            # ray: cluster address; None = start a local cluster
-    episode_timeout: float | None = None  # pool/ray: wall seconds per episode (env creation included)
+    episode_timeout: float | None = None  # pool/ray: wall seconds per episode, policy calls included
     retry_crashed: bool = False           # pool/ray: rerun once an episode whose worker died or hung
 
     def validate(self) -> None:
@@ -56,7 +55,8 @@ class Job:
     env_kwargs: dict[str, dict[str, Any]]   # per suite
     wrappers: tuple[str, ...]
     executor: "ChunkExecutor"                 # the policy, wrapped for chunking; lives in the parent
-    recorder: Any = None
+    recorder: Any = None                      # StepRecorder (runner/episode.py); fed by the parent
+    lazy_observations: bool = False           # tell envs which step observations nobody reads (issue 14)
 
 
 @dataclass
@@ -65,39 +65,3 @@ class Sink:
 
     result: Callable[[EpisodeResult], None]
     env_protocol: Callable[[str, dict], None]
-
-
-@dataclass
-class EpisodeTracker:
-    """Counts one episode driven step by step from the parent, with the same rules as
-    ``rollout.run_episode``: success = ``info["success"]`` (else ``terminated``), optional score."""
-
-    key: EpisodeKey
-    protocol: SuiteProtocol
-    t0: float = field(default_factory=time.perf_counter)
-    started: float = field(default_factory=time.monotonic)  # restarted at the first observation
-    in_episode: bool = False                                # False while the env is made / reset
-    steps: int = 0
-    success: bool = False
-    score: float | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    def on_reset(self, obs: dict, info: dict):
-        """Returns the EpisodeInfo to give the policy."""
-        from deva_bench.runner.rollout import episode_info
-
-        self.extra.update(info.get("episode_extra", {}))
-        return episode_info(self.protocol, self.key, str(obs.get("instruction", "")))
-
-    def on_step(self, terminated: bool, truncated: bool, info: dict) -> bool:
-        """Count a step; True when the episode is over."""
-        self.steps += 1
-        self.success = bool(info.get("success", terminated))
-        if "score" in info:
-            self.score = float(info["score"])
-        return bool(terminated or truncated)
-
-    def result(self, error: str | None = None) -> EpisodeResult:
-        return EpisodeResult(self.key, False if error else self.success, self.steps,
-                             time.perf_counter() - self.t0, self.protocol.init_state_index(self.key.episode),
-                             error, self.score, self.extra)

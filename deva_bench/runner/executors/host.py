@@ -1,11 +1,16 @@
-"""``EnvHost``: the env side of the pool and Ray backends. It lives in a worker process (or a Ray
-actor), creates its env lazily there (so GL contexts are made in the worker), keeps it for the
-episodes of the same task, and answers ``reset``/``step`` commands with plain tuples:
+"""``EnvHost``: the env side of every backend. It lives in a worker process, a Ray actor, or (for
+in-process runs) the runner itself; it creates its env lazily there (so GL contexts are made where
+the env runs), keeps it for the episodes of the same task, and answers commands with plain tuples:
 
-    ("reset", obs, info, env_record | None)   env_record: protocol_record() of a newly made env
-    ("step", obs, reward, terminated, truncated, info)
+    ("reset", key_dict)            -> ("reset", obs, info, env_record | None)   env_record: protocol_record()
+                                                                               of a newly made env
+    ("step", action, observe)      -> ("step", obs, reward, terminated, truncated, info)
     ("error", message)    the episode cannot go on; the env is dropped (a fresh one next episode)
     ("fatal", message)    bad input (UsageError) that will fail every episode: the run stops
+
+``observe`` (bool) says whether anyone (policy, recorder) will read the observation this step
+returns; envs that can skip rendering an unread observation get it through
+``set_observation_needed(bool)`` on the unwrapped env if they have it (lazy rendering, issue 14).
 """
 from __future__ import annotations
 
@@ -23,11 +28,19 @@ class EnvHost:
         self.wrappers = tuple(wrappers)
         self.env = None
         self.task: tuple[str, int] | None = None
+        self.owns_env = True
+
+    @classmethod
+    def around(cls, env, protocol: SuiteProtocol, key: EpisodeKey) -> "EnvHost":
+        """A host for an env of ``key``'s task made by the caller (``run_episode``): never closed here."""
+        host = cls({key.suite: protocol}, {}, ())
+        host.env, host.task, host.owns_env = env, (key.suite, key.task), False
+        return host
 
     def reset(self, key_dict: dict) -> tuple:
         from deva_bench.errors import UsageError
+        from deva_bench.runner.episode import reset_options, short_error
         from deva_bench.runner.executors.inprocess import env_record
-        from deva_bench.runner.rollout import _short_error, reset_options
 
         key = EpisodeKey.from_dict(key_dict)
         proto = self.protocols[key.suite]
@@ -38,36 +51,40 @@ class EnvHost:
                 from deva_bench.runner.envs import make_env
 
                 self.env = make_env(proto, key.task, self.env_kwargs.get(key.suite, {}), self.wrappers)
-                self.task = (key.suite, key.task)
+                self.task, self.owns_env = (key.suite, key.task), True
                 record = env_record(self.env)
             except UsageError as e:
                 return ("fatal", str(e))
             except Exception as e:  # noqa: BLE001 - recorded as this episode's error
                 self.drop()
-                return ("error", f"env creation failed: {_short_error(e)}")
+                return ("error", f"env creation failed: {short_error(e)}")
         try:
             obs, info = self.env.reset(seed=key.seed, options=reset_options(proto, key))
         except Exception as e:  # noqa: BLE001
             self.drop()
-            return ("error", _short_error(e))
+            return ("error", short_error(e))
         return ("reset", obs, info, record)
 
-    def step(self, action) -> tuple:
-        from deva_bench.runner.rollout import _short_error
+    def step(self, action, observe: bool = True) -> tuple:
+        from deva_bench.runner.episode import short_error
 
         if self.env is None:
             return ("error", "step without an env (worker lost its env)")
         try:
+            hint = getattr(self.env.unwrapped, "set_observation_needed", None)
+            if hint is not None:
+                hint(bool(observe))
             obs, reward, terminated, truncated, info = self.env.step(action)
         except Exception as e:  # noqa: BLE001
             self.drop()
-            return ("error", _short_error(e))
+            return ("error", short_error(e))
         return ("step", obs, float(reward), bool(terminated), bool(truncated), info)
 
     def drop(self) -> None:
         from deva_bench.runner.executors.inprocess import close_env
 
-        close_env(self.env)
+        if self.owns_env:
+            close_env(self.env)
         self.env, self.task = None, None
 
     def handle(self, msg: tuple) -> tuple | None:
@@ -75,7 +92,7 @@ class EnvHost:
         if msg[0] == "reset":
             return self.reset(msg[1])
         if msg[0] == "step":
-            return self.step(msg[1])
+            return self.step(*msg[1:])
         if msg[0] == "ping":
             return ("pong",)
         return None

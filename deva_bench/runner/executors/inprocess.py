@@ -1,14 +1,12 @@
-"""The in-process backend: one env at a time in the runner's own process (the default; the
-only backend that supports recorders). A simulator segfault here ends the run (resume continues)."""
+"""The in-process backend: a one-slot transport for the shared driver (runner/executors/driver.py).
+Its ``EnvHost`` lives in the runner's own process and answers each command when polled, so an
+in-process run is the pool's loop with one slot and no pipe. A simulator segfault here ends the run
+(``--resume`` continues)."""
 from __future__ import annotations
 
-from itertools import groupby
+from typing import Any
 
-from deva_bench.errors import UsageError
-from deva_bench.runner.envs import make_env
-from deva_bench.runner.executors.base import Job, Sink
-from deva_bench.runner.rollout import _short_error, run_episode
-from deva_bench.types import EpisodeResult
+from deva_bench.runner.executors.host import EnvHost
 
 
 def close_env(env) -> None:
@@ -25,25 +23,28 @@ def env_record(env) -> dict:
     return record() if record else {}
 
 
-def run_inprocess(job: Job, sink: Sink) -> None:
-    """One env per task, reused across its episodes; a fresh env after an episode that errored."""
-    for (suite, task), group in groupby(job.keys, key=lambda k: (k.suite, k.task)):
-        proto = job.protocols[suite]
-        env = None
-        for key in group:
-            if env is None:
-                try:
-                    env = make_env(proto, task, job.env_kwargs.get(suite, {}), job.wrappers)
-                    sink.env_protocol(suite, env_record(env))
-                except UsageError:
-                    raise
-                except Exception as e:  # noqa: BLE001 - recorded as this episode's error
-                    sink.result(EpisodeResult(key, False, 0, 0.0, proto.init_state_index(key.episode),
-                                              f"env creation failed: {_short_error(e)}"))
-                    continue
-            res = run_episode(env, job.executor, proto, key, slot=0, recorder=job.recorder)
-            sink.result(res)
-            if res.error:  # the simulator may be in a bad state: start the next episode fresh
-                close_env(env)
-                env = None
-        close_env(env)
+class LocalTransport:
+    """Slot 0 only: ``send`` stores the command, ``poll`` runs it on the host and returns the reply."""
+
+    n_slots = 1
+
+    def __init__(self, protocols: dict | None = None, env_kwargs: dict | None = None, wrappers: tuple[str, ...] = (),
+                 host: EnvHost | None = None):
+        self.host = host or EnvHost(protocols or {}, env_kwargs or {}, tuple(wrappers))
+        self._pending: tuple | None = None
+
+    def send(self, slot: int, msg: tuple) -> None:
+        self._pending = msg
+
+    def poll(self, timeout: float) -> list[tuple[int, tuple[Any, ...]]]:
+        if self._pending is None:
+            return []
+        msg, self._pending = self._pending, None
+        return [(0, self.host.handle(msg))]
+
+    def replace(self, slot: int) -> None:
+        self._pending = None
+        self.host.drop()
+
+    def close(self) -> None:
+        self.host.drop()
