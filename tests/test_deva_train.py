@@ -17,17 +17,19 @@ from deva_bench.models.deva.tiling import tile, untile  # noqa: E402
 CAMS = ("agentview", "robot0_eye_in_hand")
 
 
-def write_dataset(d, episodes=2, steps=10, size=64, depth=True):
+def write_dataset(d, episodes=2, steps=10, size=64, depth=True, cams=CAMS, action_dim=7, state_dim=8,
+                  targets=True):
     rng = np.random.default_rng(0)
     for e in range(episodes):
-        imgs = {c: rng.integers(0, 256, (steps, size, size, 3), dtype=np.uint8) for c in CAMS}
-        aff = {c: (rng.random((steps, size, size)) > 0.95).astype(np.float32) for c in CAMS}
-        dep = {c: rng.uniform(0.5, 2.0, (steps, size, size)).astype(np.float32) for c in CAMS} if depth else None
-        if depth:
-            dep["agentview"][:, :4] = 0.0          # invalid depth rows
-        acts = rng.uniform(-0.5, 1.0, (steps, 7))
-        write_episode(d / f"ep{e:03d}.npz", imgs, acts, rng.normal(size=(steps, 8)), "put the bowl on the plate",
-                      aff, dep)
+        imgs = {c: rng.integers(0, 256, (steps, size, size, 3), dtype=np.uint8) for c in cams}
+        aff = {c: (rng.random((steps, size, size)) > 0.95).astype(np.float32) for c in cams} if targets else None
+        dep = {c: rng.uniform(0.5, 2.0, (steps, size, size)).astype(np.float32) for c in cams} \
+            if depth and targets else None
+        if dep:
+            dep[cams[0]][:, :4] = 0.0          # invalid depth rows
+        acts = rng.uniform(-0.5, 1.0, (steps, action_dim))
+        write_episode(d / f"ep{e:03d}.npz", imgs, acts, rng.normal(size=(steps, state_dim)),
+                      "put the bowl on the plate", aff, dep)
     return d
 
 
@@ -89,7 +91,8 @@ def test_train_cli_two_stages_then_checkpoint_round_trip_is_bit_identical(tmp_pa
     d = write_dataset(tmp_path / "data")
     ck1, ck2 = tmp_path / "ck1", tmp_path / "ck2"
     common = ["--data", str(d), "--steps", "2", "--batch", "2", "--threads", "1"]
-    assert cli(["train", "deva", "--config", "tiny", "--stage", "1", "--out", str(ck1), *common]) == 0
+    assert cli(["train", "deva", "--config", "tiny", "--stage", "1", "--out", str(ck1), "--set", "tokenizer.steps=2",
+                *common]) == 0
     assert cli(["train", "deva", "--stage", "2", "--init", str(ck1), "--out", str(ck2), *common]) == 0
     out = capsys.readouterr().out
     assert "step     0 total=" in out and "action=" in out and f"wrote {ck2}" in out
@@ -193,3 +196,189 @@ def test_libero_targets_align_with_env_images():
             assert np.median(errs_unmirrored) > np.median(errs)
     finally:
         env.close()
+
+
+# -- the CPU recipe (issue 15, item 2) -------------------------------------------------------------
+def _history(out):
+    return [json.loads(line) for line in (out / "history.jsonl").read_text().splitlines()]
+
+
+@pytest.mark.parametrize("stop_after", [2, 5])
+def test_a_killed_training_resumes_on_the_same_loss_curve(tmp_path, stop_after, capsys):
+    """Stopped after ``stop_after`` steps (inside the tokenizer phase, or inside stage 1 after it),
+    the run resumes from its checkpoint (weights + AdamW moments + scheduler + RNG states) and ends
+    bit-identical to the uninterrupted run."""
+    from deva_bench.models.deva.checkpoint import load_checkpoint, read_config
+    from deva_bench.models.deva.train import train_stage
+
+    d = write_dataset(tmp_path / "data", episodes=3)
+    kw = dict(overrides=["tokenizer.steps=3"], steps=6, batch=2, save_every=2, log_every=1)
+    full = train_stage(1, d, out=tmp_path / "full", **kw)
+    cut = train_stage(1, d, out=tmp_path / "cut", stop_after=stop_after, **kw)
+    assert (cut / "optimizer.safetensors").is_file() and (cut / "train_state.json").is_file()
+    progress = read_config(cut)["meta"]["progress"]
+    assert progress["step"] == (stop_after - 1 if stop_after <= 3 else stop_after - 4)
+    assert progress["phase"] == ("tokenizer" if stop_after <= 3 else "stage1")
+    mid, _, _ = load_checkpoint(cut)
+    with pytest.raises(UsageError, match="unfinished training: pass --resume"):
+        train_stage(1, d, out=cut, **kw)
+    capsys.readouterr()
+    train_stage(1, d, out=cut, resume=True, log_every=1)
+    assert f"resuming {progress['phase']} at step {progress['step'] + 1}" in capsys.readouterr().out
+    a, b = _history(full), _history(cut)
+    assert [(r["phase"], r["step"]) for r in a] == [(r["phase"], r["step"]) for r in b]
+    assert [r["total"] for r in a] == [r["total"] for r in b]
+    m_full, _, meta = load_checkpoint(full)
+    m_cut, _, meta_cut = load_checkpoint(cut)
+    assert all(torch.equal(x, y) for x, y in zip(m_full.state_dict().values(), m_cut.state_dict().values()))
+    assert not (cut / "optimizer.safetensors").exists() and "progress" not in meta_cut
+    assert meta["stage1"]["heldout"] == meta_cut["stage1"]["heldout"]
+    if stop_after == 5:   # the tokenizer was frozen after its phase: stage 1 did not move it
+        assert all(torch.equal(x, y) for x, y in zip(mid.tokenizer.state_dict().values(),
+                                                     m_cut.tokenizer.state_dict().values()))
+        assert any(not torch.equal(x, y) for x, y in zip(mid.video.state_dict().values(),
+                                                         m_cut.video.state_dict().values()))
+    with pytest.raises(UsageError, match="finished training"):
+        train_stage(1, d, out=cut, resume=True)
+
+
+def test_resume_after_sigkill_through_the_cli(tmp_path):
+    """A real kill -9 of `deva-bench train` between checkpoints; --resume finishes the same run."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from conftest import cli_env
+
+    from deva_bench.models.deva.checkpoint import load_checkpoint, read_config
+
+    d = write_dataset(tmp_path / "data", episodes=2)
+    out = tmp_path / "ck"
+    cmd = [sys.executable, "-m", "deva_bench.cli", "train", "deva", "--stage", "1", "--data", str(d), "--out", str(out),
+           "--set", "tokenizer.steps=1", "--steps", "100", "--batch", "1", "--save-every", "2", "--threads", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=cli_env())
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not (out / "train_state.json").is_file():
+            time.sleep(0.2)
+        assert (out / "train_state.json").is_file(), proc.stderr.read().decode() if proc.poll() is not None else ""
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    step = read_config(out)["meta"]["progress"]["step"]
+    assert step < 99
+    done = subprocess.run([*cmd[:3], "train", "deva", "--stage", "1", "--data", str(d), "--out", str(out), "--resume",
+                           "--threads", "1", "--log-every", "1000"], capture_output=True, text=True, env=cli_env(),
+                          timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert f"resuming stage1 at step {step + 1} of 100" in done.stdout
+    hist = _history(out)
+    assert [r["step"] for r in hist if r["phase"] == "stage1"] == list(range(100))
+    assert load_checkpoint(out)[2]["stages_done"] == [1]
+
+
+def test_stage1_reports_heldout_against_copying_the_frame_and_plots_losses(tmp_path, capsys):
+    from deva_bench.models.deva.train import train_stage
+
+    d = write_dataset(tmp_path / "data", episodes=4)
+    out = train_stage(1, d, out=tmp_path / "ck", overrides=["tokenizer.steps=4", "train.val_fraction=0.25"],
+                      steps=3, batch=2, log_every=1)
+    text = capsys.readouterr().out
+    assert "4 episodes (1 held out)" in text and "tokenizer step     0 total=" in text
+    assert "held-out (1 episode(s)): video=" in text and "copy-the-current-frame video_mse=" in text
+    meta = json.loads((out / "config.json").read_text())["meta"]
+    held = meta["stage1"]["heldout"]
+    assert {"video", "affordance", "depth", "video_mse", "copy_mse"} <= set(held) and held["copy_mse"] > 0
+    assert "recon" in meta["tokenizer"]["heldout"] and meta["variant"]["variant"] == "decoupled"
+    hist = _history(out)
+    assert [r["phase"] for r in hist] == ["tokenizer"] * 4 + ["stage1"] * 3
+    assert "recon" not in hist[-1] and "video" in hist[-1]      # stage 1 sees fixed latents
+    assert (out / "losses.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_dims_cameras_and_layout_come_from_the_dataset(tmp_path, capsys):
+    """A one-camera suite (Meta-World: corner2, 4-dim actions, 39-dim state) trains with no overrides."""
+    from deva_bench.models.deva.checkpoint import load_checkpoint
+    from deva_bench.policy.deva import DevaPolicy
+
+    d = write_dataset(tmp_path / "data", cams=("corner2",), action_dim=4, state_dim=39)
+    (d / "dataset.json").write_text(json.dumps({"format": "deva-bench-npz/1", "cameras": {"metaworld_mt10": ["corner2"]},
+                                                "episodes": []}))
+    ck = tmp_path / "ck"
+    args = ["train", "deva", "--stage", "1", "--data", str(d), "--steps", "1", "--batch", "1", "--set",
+            "tokenizer.steps=1"]
+    assert cli([*args, "--out", str(ck)]) == 0
+    cfg = load_checkpoint(ck)[0].cfg
+    assert (cfg.cameras, cfg.layout, cfg.image_size, cfg.action.action_dim, cfg.action.state_dim) == \
+        (("corner2",), "single", (32, 32), 4, 39)
+    pol = DevaPolicy(checkpoint=str(ck))
+    assert pol.spec.cameras == ("corner2",) and pol.spec.action_dim == 4 and pol.spec.state_dim == 39
+    capsys.readouterr()
+    assert cli([*args, "--out", str(tmp_path / "ck2"), "--set", "action.action_dim=7"]) == 2
+    assert "--set action.action_dim: comes from the dataset (4)" in capsys.readouterr().err
+
+
+def test_decoders_without_targets_are_a_one_line_error(tmp_path, capsys):
+    d = write_dataset(tmp_path / "data", targets=False)
+    args = ["train", "deva", "--stage", "1", "--data", str(d), "--steps", "1", "--batch", "1", "--set",
+            "tokenizer.steps=1", "--out", str(tmp_path / "ck")]
+    assert cli(args) == 2
+    err = capsys.readouterr().err
+    assert "no affordance_<camera> targets" in err and "--set affordance.enabled=false" in err
+    assert not (tmp_path / "ck").exists()
+    assert cli([*args, "--set", "affordance.enabled=false", "--set", "depth.enabled=false"]) == 0
+
+
+def test_variant_flag_action_only_trains_stage2_only(tmp_path, capsys):
+    from deva_bench.models.deva.checkpoint import load_checkpoint
+    from deva_bench.policy.base import EpisodeInfo
+    from deva_bench.policy.deva import DevaPolicy
+
+    d = write_dataset(tmp_path / "data")
+    off = ["--set", "affordance.enabled=false", "--set", "depth.enabled=false", "--set", "tokenizer.steps=1"]
+    base = ["train", "deva", "--variant", "action_only", "--data", str(d), "--steps", "2", "--batch", "1", *off]
+    assert cli([*base, "--stage", "1", "--out", str(tmp_path / "x")]) == 2
+    assert "has no video expert: train it with --stage 2 only" in capsys.readouterr().err
+    assert cli([*base, "--stage", "2", "--out", str(tmp_path / "ck")]) == 0
+    model, _, meta = load_checkpoint(tmp_path / "ck")
+    assert model.video is None and meta["variant"]["variant"] == "action_only" and meta["stages_done"] == [2]
+    pol = DevaPolicy(checkpoint=str(tmp_path / "ck"))
+    pol.reset(0, EpisodeInfo("libero_spatial", 0, "t", "x", seed=0, episode=0))
+    rng = np.random.default_rng(0)
+    obs = {"images": {c: rng.integers(0, 256, (64, 64, 3), dtype=np.uint8) for c in CAMS}, "state": np.zeros(8)}
+    assert pol.act([0], [obs])[0].shape == (8, 7) and pol.last_extras(0) == {}
+    assert pol.identity()["variant"] == "action_only"
+
+
+def test_yam_delta_mask_and_percentile_normalisation_from_the_cli(tmp_path):
+    from deva_bench.models.deva.checkpoint import load_checkpoint
+    from deva_bench.models.deva.config import delta_dims
+    from deva_bench.models.deva.data import EpisodeDataset
+    from deva_bench.policy.deva import DevaPolicy
+
+    cams = ("robot0_eye_in_hand", "head", "robot1_eye_in_hand")
+    d = write_dataset(tmp_path / "data", cams=cams, action_dim=14, state_dim=14, targets=False)
+    (d / "dataset.json").write_text(json.dumps({"cameras": {"yam_bimanual": list(cams)}, "layout": "yam"}))
+    ck = tmp_path / "ck"
+    assert cli(["train", "deva", "--stage", "2", "--variant", "action_only", "--data", str(d), "--out", str(ck),
+                "--steps", "1", "--batch", "1", "--set", "delta_mask=[6,-1,6,-1]", "--set", "action_norm=percentile",
+                "--set", "affordance.enabled=false", "--set", "depth.enabled=false", "--set", "tokenizer.steps=1"]) == 0
+    model, stats, _ = load_checkpoint(ck)
+    assert model.cfg.layout == "yam" and model.cfg.image_size == (32, 96) and model.cfg.cameras == cams
+    assert stats["action_norm"]["mode"] == "percentile" and stats["state_norm"]["mode"] == "percentile"
+    assert delta_dims(model.cfg.delta_mask) == [0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12]
+    ds = EpisodeDataset(d, cams, "yam", (32, 96), 2, 4, 8, norm="percentile", delta_dims=delta_dims((6, -1, 6, -1)))
+    ep = ds.episodes[0]
+    raw = ds.action_norm.unnormalize(ds.sample(0).actions)    # sample 0 = episode 0, t = 0
+    want = ep["actions"][:8].astype(np.float64)
+    want[:, delta_dims((6, -1, 6, -1))] -= ep["state"][0][delta_dims((6, -1, 6, -1))]
+    lo, hi = np.array(ds.action_norm.low), np.array(ds.action_norm.high)
+    assert np.allclose(raw, np.clip(want, lo, hi), atol=1e-5)
+    pol = DevaPolicy(checkpoint=str(ck))
+    state = np.arange(14.0)
+    back = pol._absolute(np.zeros((8, 14), np.float32), {"state": state})
+    assert np.allclose(back[0], np.where(np.isin(np.arange(14), [6, 13]), 0.0, state))

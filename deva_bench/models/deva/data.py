@@ -150,7 +150,8 @@ class EpisodeDataset:
 
 def dataset_spec(directory: Path) -> dict:
     """What the episodes in ``directory`` hold: ``cameras`` (``dataset.json``'s order when it names
-    them, else the sorted ``images_*`` keys), ``action_dim`` and ``state_dim`` (from the arrays)."""
+    them, else the sorted ``images_*`` keys), ``action_dim`` and ``state_dim`` (from the arrays),
+    and ``layout`` when ``dataset.json`` names one (a string, or one value for all suites)."""
     directory = Path(directory)
     files = sorted(f for f in directory.glob("*.npz") if not f.name.endswith(".tmp.npz"))
     if not files:
@@ -165,18 +166,21 @@ def dataset_spec(directory: Path) -> dict:
     if missing:
         raise UsageError(f"{files[0]}: no 2-D {missing[0]!r} array (T, dim)")
     have = sorted(k[len("images_"):] for k in keys if k.startswith("images_"))
-    cameras = have
+    cameras, layout = have, None
     index = directory / "dataset.json"
     if index.is_file():
         import json
 
         try:
-            listed = json.loads(index.read_text()).get("cameras") or {}
+            doc = json.loads(index.read_text())
+            listed, layouts = doc.get("cameras") or {}, doc.get("layout")
         except (json.JSONDecodeError, AttributeError):
-            listed = {}
+            listed, layouts = {}, None
         orders = {tuple(v) for v in (listed.values() if isinstance(listed, dict) else [listed]) if v}
         if len(orders) == 1 and sorted(next(iter(orders))) == have:
             cameras = list(next(iter(orders)))
+        names = set(layouts.values()) if isinstance(layouts, dict) else {layouts} if isinstance(layouts, str) else set()
+        layout = next(iter(names)) if len(names) == 1 else None
     if not cameras:
         raise UsageError(f"{files[0]}: no images_<camera> arrays (record with a suite that renders cameras)")
-    return {"cameras": cameras, "action_dim": int(dims["actions"]), "state_dim": int(dims["state"])}
+    return {"cameras": cameras, "action_dim": int(dims["actions"]), "state_dim": int(dims["state"]), "layout": layout}

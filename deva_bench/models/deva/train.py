@@ -270,27 +270,34 @@ DATASET_KEYS = ("action.action_dim", "action.state_dim", "cameras", "layout", "i
 
 
 def fit_to_dataset(cfg, spec: dict, overrides) -> list[str]:
-    """``--set`` pairs that give a fresh config the dataset's cameras, layout and dims (placed before
-    the user's own pairs). Setting one of these by hand to something else is a UsageError."""
-    from deva_bench.models.deva.tiling import LAYOUTS, layout_for, tile_shape
-
-    layout = layout_for(len(spec["cameras"]), cfg.layout)
-    size = tuple(cfg.image_size)
-    if layout != cfg.layout:     # keep the per-view size, change the grid
-        th, tw = tile_shape(cfg.layout, size)
-        rows, cols, _ = LAYOUTS[layout]
-        size = (th * rows, tw * cols)
-    derived = {"action.action_dim": spec["action_dim"], "action.state_dim": spec["state_dim"],
-               "cameras": list(spec["cameras"]), "layout": layout}
-    if layout != cfg.layout:
-        derived["image_size"] = list(size)
+    """``--set`` pairs that give a fresh config the dataset's cameras and dims, and a tiling layout
+    for that many views (``dataset.json``'s, else the config's when it fits, else the first that
+    does; keeping the per-view size), placed before the user's own pairs. Setting cameras or dims
+    by hand to something else is a UsageError; ``--set layout=`` may pick another layout for the
+    same number of views."""
     import yaml
 
+    from deva_bench.models.deva.tiling import LAYOUTS, layout_for, tile_shape
+
+    user = {}
     for pair in overrides or []:
         key, _, value = pair.partition("=")
-        key = key.strip()
-        if key in derived and yaml.safe_load(value) != derived[key]:
-            raise UsageError(f"--set {key}: comes from the dataset ({derived[key]}); drop the --set")
+        user[key.strip()] = yaml.safe_load(value)
+    n = len(spec["cameras"])
+    derived = {"action.action_dim": spec["action_dim"], "action.state_dim": spec["state_dim"],
+               "cameras": list(spec["cameras"])}
+    for key, want in derived.items():
+        if key in user and user[key] != want:
+            raise UsageError(f"--set {key}: comes from the dataset ({want}); drop the --set")
+    layout = user.get("layout") or layout_for(n, spec.get("layout") or cfg.layout)
+    if layout not in LAYOUTS or LAYOUTS[layout][2] != n:
+        raise UsageError(f"--set layout={layout}: the dataset has {n} camera(s) {list(spec['cameras'])}; layouts for "
+                         f"{n}: {', '.join(k for k, v in LAYOUTS.items() if v[2] == n) or 'none'}")
+    derived["layout"] = layout
+    if layout != cfg.layout and "image_size" not in user:     # keep the per-view size, change the grid
+        th, tw = tile_shape(cfg.layout, tuple(cfg.image_size))
+        rows, cols, _ = LAYOUTS[layout]
+        derived["image_size"] = [th * rows, tw * cols]
     return [f"{k}={json.dumps(v)}" for k, v in derived.items()]
 
 
@@ -407,7 +414,7 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
               and not meta.get("stages_done") else []) + [(stage, tc.steps)]
     progress = meta.get("progress") or {}
     history = read_history(out) if resume else []
-    budget = [stop_after]
+    budget, last_plot = [stop_after], [time.perf_counter()]
     out.mkdir(parents=True, exist_ok=True)
 
     for phase, n_steps in phases:
@@ -444,7 +451,9 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
                 write_history(out, history)
                 save_checkpoint(out, model, ds.stats(), {**meta, "progress": {
                     "stage": stage, "phase": key, "step": step, "phases_done": progress.get("phases_done", [])}})
-                plot_history(history, out / PLOT)
+                if stopping or time.perf_counter() - last_plot[0] > 30:
+                    plot_history(history, out / PLOT)
+                    last_plot[0] = time.perf_counter()
             if stopping and not last:
                 raise _Stopped(step)
 
