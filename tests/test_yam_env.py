@@ -169,3 +169,39 @@ def test_grasp_predicate_needs_both_finger_pads(env):
     assert p[grasp] and p[lifted] and not p["arm0_released"]
     p = with_gap(width - 0.004, 0.04)  # one pad on it, the other open: touching, not grasping
     assert not p[grasp] and not p["arm0_released"]
+
+
+@pytest.mark.parametrize("suite, task", [("yam", "lift_pot"), ("metaworld_mt10", 2)])
+def test_render_next_false_skips_images_and_nothing_else(suite, task):
+    """Chunked reading (execute 5): observations not read carry no images; those read, and every
+    state, reward, flag and info, are bit-identical to rendering every step (yam: camera sensors
+    off; Meta-World: cameras not rendered in the observation)."""
+    import deva_bench
+
+    if suite.startswith("metaworld"):
+        pytest.importorskip("metaworld")
+    env = deva_bench.make(suite, task)
+    u = env.unwrapped
+    actions = np.random.default_rng(0).uniform(-1, 1, (11, env.action_space.shape[0]))
+    opts = {"init_state": 1} if suite.startswith("metaworld") else {"episode_key": {"episode": 1}}
+
+    def rollout(lazy):
+        obs, _ = env.reset(seed=0, options=opts)
+        out = [(obs, None)]
+        for i, a in enumerate(actions):
+            if lazy:
+                u.render_next = (i + 1) % 5 == 0
+            obs, *rest = env.step(a)
+            out.append((obs, rest))
+        return out
+
+    try:
+        full, lazy = rollout(False), rollout(True)
+    finally:
+        env.close()
+    for i, ((a, ra), (b, rb)) in enumerate(zip(full, lazy)):
+        assert np.array_equal(a["state"], b["state"]) and str(ra) == str(rb), i
+        if i % 5 == 0:
+            assert all(np.array_equal(a["images"][c], b["images"][c]) for c in u.cameras), f"images differ at {i}"
+        else:
+            assert "images" not in b, i

@@ -31,6 +31,7 @@ class MetaWorldEnv(SuiteEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 80}
     SIMULATOR = "metaworld"
     FAST_RENDER = True  # fast_render=True means render_quality "fast"
+    LAZY_RENDER = True  # cameras are rendered in _observation: render_next = False leaves them out
 
     def __init__(self, suite: str = "metaworld_mt10", task: int = 0, resolution: tuple[int, int] | None = None,
                  cameras: tuple[str, ...] | None = None, max_steps: int | None = None,

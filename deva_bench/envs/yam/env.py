@@ -30,6 +30,7 @@ __all__ = ["YamEnv", "TEXT_CHARSET"]
 class YamEnv(SuiteEnv):
     SIMULATOR = "yam"
     SIM_ATTR = "scene"
+    LAZY_RENDER = True  # render_next = False: camera sensors blank for that step (robosuite_cameras)
 
     def __init__(self, suite: str = "yam", task: int | str = 0, resolution: tuple[int, int] | None = None,
                  cameras: tuple[str, ...] | None = None, max_steps: int | None = None,
@@ -98,7 +99,8 @@ class YamEnv(SuiteEnv):
         s = int(seed) if seed is not None else 0
         self._placement_key = (s, episode)
         self.scene.placement_rng = np.random.default_rng([s, episode])
-        return self.scene.reset
+        raw = self.scene.reset()  # outside _cameras_off: a hard reset rebuilds the observables
+        return lambda: raw
 
     def _reset_info(self, raw):
         self.progress.reset()
@@ -134,10 +136,15 @@ class YamEnv(SuiteEnv):
             parts += [priv[f"eef{arm}_pos"], T.quat2axisangle(priv[f"eef{arm}_quat"]), priv[f"gripper{arm}_qpos"]]
         return np.concatenate(parts).astype(np.float64)
 
+    def _cameras_off(self, enabled: bool):
+        from deva_bench.envs.robosuite_cameras import cameras_off
+
+        return cameras_off(self.scene, enabled)
+
     def _observation(self, raw: dict) -> dict[str, Any]:
         priv = self.scene.privileged()
-        obs = {"images": {c: self._image(raw, c) for c in self.cameras}, "state": self._arm_state(priv),
-               "instruction": self.instruction}
+        obs = {"images": {c: self._image(raw, c) for c in self.cameras}} if self._rendered else {}
+        obs.update({"state": self._arm_state(priv), "instruction": self.instruction})
         if self.privileged_obs:
             obs["privileged"] = priv
         return obs
