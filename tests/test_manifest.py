@@ -168,3 +168,21 @@ def test_resume_runs_envs_under_the_stored_sim_python(tmp_path, monkeypatch):
     assert p.returncode == 0, p.stderr[-2000:]
     man = read_manifest(run)
     assert man.status == "complete" and man.env_protocol["metaworld_mt50_state"]["sim_python"] == sys.executable
+
+
+@pytest.mark.sim
+def test_a_run_that_raises_is_left_incomplete_not_running(tmp_path, monkeypatch):
+    """Defect 9's other half: an exception mid-run (here Ctrl-C as the first env starts) left the
+    manifest 'running'."""
+    from deva_bench.store.lock import RunLock
+
+    (tmp_path / "mods").mkdir()
+    (tmp_path / "mods" / "interrupting.py").write_text("def wrap(env, protocol):\n    raise KeyboardInterrupt\n")
+    monkeypatch.syspath_prepend(str(tmp_path / "mods"))
+    monkeypatch.setenv("DEVA_EXTRA_WRAPPERS", "interrupting:wrap")
+    out = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        run_evaluation(RunConfig(**METAWORLD, env_wrappers=("interrupting:wrap",)), out=out, progress=False)
+    assert read_manifest(out).status == "incomplete"
+    with RunLock(out):  # released
+        pass
