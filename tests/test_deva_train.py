@@ -382,3 +382,22 @@ def test_yam_delta_mask_and_percentile_normalisation_from_the_cli(tmp_path):
     state = np.arange(14.0)
     back = pol._absolute(np.zeros((8, 14), np.float32), {"state": state})
     assert np.allclose(back[0], np.where(np.isin(np.arange(14), [6, 13]), 0.0, state))
+
+
+def test_float16_targets_as_recorded_give_a_finite_depth_scale_and_loss(tmp_path):
+    """`record` stores affordance/depth as float16; percentiles over them overflowed (NaN depth loss)."""
+    from deva_bench.datasets.npz import save_arrays
+    from deva_bench.models.deva.train import train_stage
+
+    rng = np.random.default_rng(0)
+    for e in range(2):
+        save_arrays(tmp_path / "d" / f"ep{e}.npz", {
+            "images_corner2": rng.integers(0, 256, (40, 32, 32, 3), dtype=np.uint8),
+            "actions": rng.normal(size=(40, 4)).astype(np.float32), "state": rng.normal(size=(40, 4)).astype(np.float32),
+            "instruction": np.array("close the drawer"),     # 2 x 40 x 32 x 32 > 65504 (float16's max) pixels
+            "affordance_corner2": rng.random((40, 32, 32)).astype(np.float16),
+            "depth_corner2": rng.uniform(0.2, 1.0, (40, 32, 32)).astype(np.float16)})
+    ds = EpisodeDataset(tmp_path / "d", ("corner2",), "single", (32, 32), 2, 4, 8)
+    assert np.isfinite(ds.depth_scale) and 0.9 < ds.depth_scale <= 1.0
+    out = train_stage(1, tmp_path / "d", out=tmp_path / "ck", overrides=["tokenizer.steps=1"], steps=2, batch=2)
+    assert np.isfinite(json.loads((out / "config.json").read_text())["meta"]["stage1"]["last_loss"])

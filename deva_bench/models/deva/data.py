@@ -84,8 +84,8 @@ class EpisodeDataset:
                                          for i in range(len(ep["actions"]))])}
             for prefix in ("affordance", "depth"):
                 if all(f"{prefix}_{c}" in ep for c in cameras):
-                    tiled[prefix] = np.stack([tile([ep[f"{prefix}_{c}"][i] for c in cameras], layout, size)
-                                              for i in range(len(ep["actions"]))])
+                    tiled[prefix] = np.stack([tile([ep[f"{prefix}_{c}"][i].astype(np.float32) for c in cameras],
+                                                   layout, size) for i in range(len(ep["actions"]))])
             tiled.update(actions=ep["actions"], state=ep["state"], instruction=ep["instruction"])
             self.episodes.append(tiled)
         if not self.episodes:

@@ -26,7 +26,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from deva_bench.errors import UsageError
+from deva_bench.errors import DevaError, UsageError
 from deva_bench.models.deva.checkpoint import CONFIG, read_config, write_json
 from deva_bench.models.deva.data import EpisodeDataset, Sample, dataset_spec
 from deva_bench.models.deva.model import Batch, DevaModel
@@ -119,13 +119,18 @@ def train(model: DevaModel, batches: Callable[[int], Batch], stage, steps: int, 
             batch = batches(step)
             with autocast:
                 losses = model.losses(batch, stage)
+            if not torch.isfinite(losses["total"]):
+                bad = ", ".join(k for k, v in losses.items() if not torch.isfinite(v))
+                raise DevaError(f"phase {stage} step {step}: the loss is not finite ({bad}); check the episodes' "
+                                "targets and the learning rate")
             opt.zero_grad(set_to_none=True)
             losses["total"].backward()
             gnorm = torch.nn.utils.clip_grad_norm_(params, tc.grad_clip)
+            lr = opt.param_groups[0]["lr"]          # the rate this step used
             opt.step()
             sched.step()
             rec = {k: float(v.detach()) for k, v in losses.items()}
-            rec.update(step=step, grad_norm=float(gnorm), lr=sched.get_last_lr()[0], seconds=time.perf_counter() - t0)
+            rec.update(step=step, grad_norm=float(gnorm), lr=lr, seconds=time.perf_counter() - t0)
             history.append(rec)
             bar.update(1)
             bar.set_postfix_str(f"loss {rec['total']:.4f}")
