@@ -92,3 +92,25 @@ def test_simulator_crash_is_recorded_and_run_goes_on(tmp_path):
     assert sorted(res) == [0, 1, 2]
     assert res[1].error and "injected simulator crash" in res[1].error and res[1].steps == 2
     assert res[0].error is None and res[2].error is None and res[2].steps == 4
+
+
+def test_two_concurrent_resumes_the_second_exits_2_naming_the_first(tmp_path):
+    """Defect 5: two --resume at once ran every pending episode twice (duplicate lines)."""
+    from forged_runs import METAWORLD, forge_run
+
+    cfg = {**METAWORLD, "policy": "zero", "rollouts": 3, "max_steps": 40}
+    run = forge_run(tmp_path / "run", n_done=0, status="incomplete", env_wrappers=("faults_exec:slow_steps",), **cfg)
+    first = subprocess.Popen([*deva_cmd(), "run", "--resume", str(run), "--no-progress", "--no-report"],
+                             env=cli_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                             stdin=subprocess.DEVNULL)
+    lock = run / "run.lock"
+    deadline = time.time() + 60
+    while time.time() < deadline and f"pid {first.pid}" not in (lock.read_text() if lock.exists() else ""):
+        time.sleep(0.1)
+    second = _deva("run", "--resume", str(run), "--no-progress", "--no-report", timeout=120)
+    assert first.poll() is None, "the first resume ended before the second started (no run.lock taken?)"
+    err = second.stderr.strip().splitlines()
+    assert second.returncode == 2 and len(err) == 1 and f"pid {first.pid}" in err[0], second.stderr
+    assert first.wait(timeout=300) == 0, first.stderr.read()[-2000:]
+    keys = [r["key"] for r in _lines(run)]
+    assert len(keys) == len(set(keys)) == 3
