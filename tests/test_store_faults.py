@@ -72,6 +72,8 @@ def test_only_a_torn_last_line_is_repaired_and_kept_aside(tmp_path):
         f.write(b'{"key": "libero_spatial/t0/s0/e2", "succ')
     scan = scan_episodes(tmp_path)
     assert scan.torn_tail and not scan.rejected and len(scan.results) == 2
+    assert scan.problems() == ["the last line of episodes.jsonl is partial (a killed writer): --resume moves it "
+                               "to episodes.torn and runs that episode again"]
     with EpisodeStore(tmp_path) as s:
         s.append(_r(3))
     assert [json.loads(x)["episode"] for x in lines(tmp_path)] == [0, 1, 3]

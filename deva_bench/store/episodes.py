@@ -31,11 +31,15 @@ class EpisodeScan:
 
     def problems(self) -> list[str]:
         """One line per kind of problem, for ``status`` and ``report``; [] if the file is clean."""
-        if not self.rejected:
-            return []
-        nums = ", ".join(str(n) for n, _ in self.rejected[:5]) + (" ..." if len(self.rejected) > 5 else "")
-        return [f"{len(self.rejected)} line(s) of {EPISODES_FILE} are not episode records and were skipped "
-                f"(line {nums}: {self.rejected[0][1]}); they are kept in the file"]
+        out = []
+        if self.rejected:
+            nums = ", ".join(str(n) for n, _ in self.rejected[:5]) + (" ..." if len(self.rejected) > 5 else "")
+            out.append(f"{len(self.rejected)} line(s) of {EPISODES_FILE} are not episode records and were skipped "
+                       f"(line {nums}: {self.rejected[0][1]}); they are kept in the file")
+        if self.torn_tail:
+            out.append(f"the last line of {EPISODES_FILE} is partial (a killed writer): --resume moves it to "
+                       f"{TORN_FILE} and runs that episode again")
+        return out
 
 
 def _parse(raw: bytes) -> EpisodeResult:
