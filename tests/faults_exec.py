@@ -96,3 +96,26 @@ class HangingPolicy(Policy):
                 raise RuntimeError("hanging policy used inside the test process")
             time.sleep(3600)
         return [np.zeros((1, self.spec.action_dim), np.float32) for _ in slots]
+
+
+class ChunkedRandomPolicy(Policy):
+    """Not a fault: seeded random chunks of 8 actions (an action-chunking VLA stand-in). Every
+    observation it is given is checked (a dict with a state) and counted in ``QUERIES``."""
+
+    QUERIES: list[str] = []  # "<episode>" per observation passed to act, in this process
+
+    def __init__(self, action_dim: int = 4):
+        self.spec = PolicySpec(action_dim=int(action_dim), chunk_length=8)
+        self.rngs: dict[int, np.random.Generator] = {}
+        self.episodes: dict[int, int] = {}
+
+    def reset(self, slot, episode):
+        self.rngs[slot] = np.random.default_rng([episode.seed, episode.episode])
+        self.episodes[slot] = episode.episode
+
+    def act(self, slots, observations):
+        for s, o in zip(slots, observations):
+            if not isinstance(o, dict) or o.get("state") is None:
+                raise AssertionError(f"policy got an unusable observation: {type(o).__name__}")
+            self.QUERIES.append(str(self.episodes[s]))
+        return [self.rngs[s].uniform(-1, 1, (8, self.spec.action_dim)).astype(np.float32) for s in slots]

@@ -219,3 +219,58 @@ def test_spawned_video_recorders_share_the_per_task_cap(tmp_path):
     root.close()
     assert [p.name for p in root.written] == ["s_t0_s0_e0__success.mp4"]
     assert sorted(p.name for p in (tmp_path / "videos").glob("*.mp4")) == ["s_t0_s0_e0__success.mp4"]
+
+
+def _chunked_policy_dir(tmp_path, execute: int):
+    pol = tmp_path / "policies"
+    pol.mkdir(exist_ok=True)
+    (pol / "chunked.yaml").write_text('name: chunked\nadapter: "faults_exec:ChunkedRandomPolicy"\n'
+                                      f"takes_action_dim: true\nchunk:\n  execute: {execute}\n")
+    return pol
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("backend", ["inprocess", "pool"])
+def test_lazy_observations_never_reach_the_policy_and_change_no_record(backend, tmp_path, monkeypatch):
+    """Issue 14's runner side: with ``lazy_observations`` and a chunked policy (execute 5), only the
+    observations the policy reads come back (one per chunk), it never gets another, and every
+    record equals the every-observation run's."""
+    import faults_exec
+
+    monkeypatch.setenv("DEVA_POLICIES_DIR", str(_chunked_policy_dir(tmp_path, 5)))
+    cfg = RunConfig(**{**MW, "policy": "chunked", "max_steps": 23})
+    runs, replies = {}, {}
+    from deva_bench.runner.executors import host as host_mod
+
+    real_step = host_mod.EnvHost.step
+
+    def counting_step(self, action, observe=True):  # in-process only: counts observations sent back
+        reply = real_step(self, action, observe)
+        replies[lazy] = replies.get(lazy, 0) + (reply[1] is not None)
+        return reply
+
+    monkeypatch.setattr(host_mod.EnvHost, "step", counting_step)
+    for lazy in (False, True):
+        faults_exec.ChunkedRandomPolicy.QUERIES.clear()
+        runs[lazy] = records(run_evaluation(cfg, out=tmp_path / f"{backend}-{lazy}", progress=False,
+                                            execution=ExecConfig(backend=backend, workers=1, lazy_observations=lazy)))
+        assert sorted(faults_exec.ChunkedRandomPolicy.QUERIES) == ["0"] * 5 + ["1"] * 5  # ceil(23 / 5) each
+    assert runs[True] == runs[False] and all(r["error"] is None and r["steps"] == 23 for r in runs[True].values())
+    if backend == "inprocess":
+        assert replies == {False: 2 * 23, True: 2 * 4}  # steps 5, 10, 15, 20 of each episode
+
+
+def test_a_wrapper_that_reads_every_observation_gets_them_all():
+    import gymnasium as gym
+
+    from deva_bench.runner.executors.host import reads_every_observation
+
+    class Plain(gym.Wrapper):
+        pass
+
+    class ImagePerturbation(gym.Wrapper):
+        reads_every_observation = True
+
+    base = gym.make("CartPole-v1")
+    assert not reads_every_observation(Plain(base))
+    assert reads_every_observation(Plain(ImagePerturbation(base)))

@@ -95,22 +95,21 @@ class Episode:
         self.error: str | None = None    # set by a step whose info is unusable (the episode is over)
         self.record_error: str | None = None
         self.action: Any = None          # the action of the step in flight (for the recorder)
-        self.observed = True             # False: the step in flight was sent saying its observation is unread
 
     # -- the env's side ----------------------------------------------------------------------------
     def begin(self, obs: dict, info: dict) -> EpisodeInfo:
         """The reset's observation and info arrived; returns the EpisodeInfo to give the policy."""
         self.started = time.monotonic()
         self.running = True
-        self.observed = True
         self.extra.update(plain(info.get(EPISODE_EXTRA) or {}))
         einfo = episode_info(self.protocol, self.key, str(obs.get("instruction", "")))
         self._record("start_episode", self.key, einfo, obs)
         return einfo
 
-    def step(self, obs: dict, action: Any, reward: float, terminated: bool, truncated: bool, info: dict,
+    def step(self, obs: dict | None, action: Any, reward: float, terminated: bool, truncated: bool, info: dict,
              policy: Any = None) -> bool:
-        """One step's reply; True when the episode is over (ended, capped, or its info unusable)."""
+        """One step's reply (``obs`` None: sent as unread, see driver); True when the episode is over
+        (ended, capped, or its info unusable)."""
         self.steps += 1
         if self.recorder is not None and self.record_error is None:
             self._record("log_step", self.steps, obs, action, float(reward), with_policy_extras(info, policy, self.slot))

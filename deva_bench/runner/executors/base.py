@@ -24,6 +24,8 @@ class ExecConfig:
     address: str | None = None            # ray: cluster address; None = start a local cluster
     episode_timeout: float | None = None  # pool/ray: wall seconds per episode, policy calls included
     retry_crashed: bool = False           # pool/ray: rerun once an episode whose worker died or hung
+    lazy_observations: bool = False       # step observations nobody reads are not returned (nor rendered,
+                                          # where the env supports it): issue 14, see docs/execution.md
 
     def validate(self) -> None:
         """Raise UsageError (one line) on bad settings, before anything is written."""
@@ -43,7 +45,8 @@ class ExecConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return {"backend": self.backend, "workers": self.workers, "address": self.address,
-                "episode_timeout": self.episode_timeout, "retry_crashed": self.retry_crashed}
+                "episode_timeout": self.episode_timeout, "retry_crashed": self.retry_crashed,
+                "lazy_observations": self.lazy_observations}
 
 
 @dataclass
@@ -56,7 +59,6 @@ class Job:
     wrappers: tuple[str, ...]
     executor: "ChunkExecutor"                 # the policy, wrapped for chunking; lives in the parent
     recorder: Any = None                      # StepRecorder (runner/episode.py); fed by the parent
-    lazy_observations: bool = False           # tell envs which step observations nobody reads (issue 14)
 
 
 @dataclass

@@ -10,8 +10,10 @@ whole step, policy included: a policy call waits at most until the earliest limi
 ``max(episode_timeout, SETUP_TIMEOUT_S)``.
 
 Before each step the driver knows whether the observation it returns will be read (by the policy:
-the slot's chunk is used up; or by a recorder) and says so in the step command (``observe``); with
-``Job.lazy_observations`` off (the default) every observation is marked as read."""
+the slot's chunk is used up; or by a recorder) and says so in the step command (``observe``). With
+``ExecConfig.lazy_observations`` off (the default) every observation is marked as read; when on, the
+env host returns None for an unread one (and tells the env, which may skip rendering it), so no
+unread observation can reach the policy: one that would is refused as the episode's error."""
 from __future__ import annotations
 
 import time
@@ -212,9 +214,9 @@ class _Driver:
 
     def act(self, ready: list[tuple[int, dict]]) -> None:
         """One policy call for the ready slots, then each slot's step command."""
-        for slot, _ in ready:
-            if not self.active[slot].observed and self.ex.needs_query(slot):
-                self.finish(slot, "internal error: an observation marked unread would reach the policy")
+        for slot, obs in ready:
+            if obs is None and self.ex.needs_query(slot):
+                self.finish(slot, "internal error: an observation sent as unread would reach the policy")
             elif self.cfg.episode_timeout is not None and time.monotonic() >= self.deadline(self.active[slot]):
                 ep = self.active[slot]  # its limit passed while the reply waited: no policy call for it
                 self.finish(slot, f"episode timed out after {time.monotonic() - ep.started:.0f} s")
@@ -235,14 +237,13 @@ class _Driver:
         for slot, action in zip(slots, actions):
             if slot not in self.active:  # its limit passed during the call
                 continue
-            observe = self.observation_needed(slot)
-            self.active[slot].action, self.active[slot].observed = action, observe
-            self.transport.send(slot, ("step", action, observe))
+            self.active[slot].action = action
+            self.transport.send(slot, ("step", action, self.observation_needed(slot)))
             self.stepping.add(slot)
 
     def observation_needed(self, slot: int) -> bool:
         """Will anyone read the observation of the step about to be sent (issue 14's seam)?"""
-        return not self.job.lazy_observations or bool(self.recorders) or self.ex.needs_query(slot)
+        return not self.cfg.lazy_observations or bool(self.recorders) or self.ex.needs_query(slot)
 
     # -- waiting -----------------------------------------------------------------------------------
     def deadline(self, ep: Episode) -> float | None:

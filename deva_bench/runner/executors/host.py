@@ -9,8 +9,10 @@ the env runs), keeps it for the episodes of the same task, and answers commands 
     ("fatal", message)    bad input (UsageError) that will fail every episode: the run stops
 
 ``observe`` (bool) says whether anyone (policy, recorder) will read the observation this step
-returns; envs that can skip rendering an unread observation get it through
-``set_observation_needed(bool)`` on the unwrapped env if they have it (lazy rendering, issue 14).
+returns. An unread observation is not sent back (``obs`` is None in the reply), and an env that can
+skip rendering it is told through ``set_observation_needed(bool)`` on the unwrapped env, if it has
+that method (lazy rendering, issue 14). A wrapper with ``reads_every_observation = True`` (e.g. an
+image-space perturbation) makes every observation read.
 """
 from __future__ import annotations
 
@@ -18,6 +20,17 @@ from typing import Any
 
 from deva_bench.protocol import SuiteProtocol
 from deva_bench.types import EpisodeKey
+
+
+def reads_every_observation(env) -> bool:
+    """True if ``env`` or any wrapper around it declares ``reads_every_observation = True``."""
+    inner = getattr(env, "unwrapped", env)
+    while True:
+        if getattr(type(env), "reads_every_observation", False) is True:
+            return True
+        if env is inner or getattr(env, "env", None) is None:
+            return False
+        env = env.env
 
 
 class EnvHost:
@@ -70,15 +83,16 @@ class EnvHost:
 
         if self.env is None:
             return ("error", "step without an env (worker lost its env)")
+        observe = bool(observe) or reads_every_observation(self.env)
         try:
             hint = getattr(self.env.unwrapped, "set_observation_needed", None)
             if hint is not None:
-                hint(bool(observe))
+                hint(observe)
             obs, reward, terminated, truncated, info = self.env.step(action)
         except Exception as e:  # noqa: BLE001
             self.drop()
             return ("error", short_error(e))
-        return ("step", obs, float(reward), bool(terminated), bool(truncated), info)
+        return ("step", obs if observe else None, float(reward), bool(terminated), bool(truncated), info)
 
     def drop(self) -> None:
         from deva_bench.runner.executors.inprocess import close_env
