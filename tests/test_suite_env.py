@@ -155,6 +155,19 @@ def test_base_settles_caps_and_names_info_keys(suites):
     assert all(c.ok for c in check_env(env, seed=1, init_state=None)), check_env(env, seed=1, init_state=None)
 
 
+def test_tasks_by_index_or_name_and_bad_caps(suites):
+    assert ToyEnv("toy", "b").task_index == 1 and ToyEnv("toy", "0").task_name == "a"
+    for bad in (2, -1, "c", None):
+        with pytest.raises(UsageError, match="not in toy: valid 0..1 or a, b"):
+            ToyEnv("toy", bad)
+    with pytest.raises(UsageError, match="max_steps must be >= 1, got -5"):
+        ToyEnv("toy", 0, max_steps=-5)
+    from deva_bench.envs.yam.env import YamEnv
+
+    with pytest.raises(UsageError, match="suite 'toy' is not a yam suite"):
+        YamEnv("toy", 0)  # refused before any simulator is made
+
+
 def test_success_terminates_and_cameras_are_selectable(suites):
     env = ToyEnv("toy", 0, cameras=())
     obs, _ = env.reset(seed=3)

@@ -32,7 +32,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from deva_bench.envs.common import checked_action, suite_task
+from deva_bench.envs.common import checked_action
 from deva_bench.envs.keys import EPISODE_EXTRA, SUCCESS
 from deva_bench.errors import UsageError
 from deva_bench.protocol import SuiteProtocol
@@ -101,8 +101,18 @@ class SuiteEnv(gym.Env):
 
     @classmethod
     def resolve_task(cls, protocol: SuiteProtocol, task: int | str) -> int:
-        """The task index ``task`` names (an index), or a UsageError naming the valid range."""
-        return suite_task(protocol.name, task, cls.SIMULATOR)[1]
+        """The index of ``task`` (an index, or a task name such as ``lift_pot``), or a UsageError
+        naming the valid range (and the names, for suites of a few tasks)."""
+        if isinstance(task, str) and task in protocol.tasks:
+            return protocol.tasks.index(task)
+        try:
+            idx = int(task)
+        except (TypeError, ValueError):
+            idx = -1
+        if not 0 <= idx < protocol.n_tasks:
+            names = ", ".join(protocol.tasks) if protocol.n_tasks <= 5 else "a task name"
+            raise UsageError(f"task {task!r} not in {protocol.name}: valid 0..{protocol.n_tasks - 1} or {names}")
+        return idx
 
     # -- construction ----------------------------------------------------------------------------
     def _setup(self, suite: str, task: int | str, *, resolution=None, cameras=None, max_steps=None,
@@ -126,6 +136,8 @@ class SuiteEnv(gym.Env):
         self._last_raw: Any = None
         self._load_task()
         self.max_steps = int(max_steps or self._default_max_steps())
+        if self.max_steps < 1:
+            raise UsageError(f"max_steps must be >= 1, got {self.max_steps}")
 
     def _load_task(self) -> None:
         """Read what the task needs before its step cap is known (files, instruction); optional."""

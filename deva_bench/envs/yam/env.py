@@ -52,20 +52,6 @@ class YamEnv(SuiteEnv):
         self._make_spaces(16, **extra)
         self._placement_key: tuple[int, int] = (0, 0)
 
-    @classmethod
-    def resolve_task(cls, protocol, task: int | str) -> int:
-        """A task index or name (``lift_pot``), or a UsageError listing both."""
-        if isinstance(task, str) and task in protocol.tasks:
-            return protocol.tasks.index(task)
-        try:
-            idx = int(task)
-        except (TypeError, ValueError):
-            idx = -1
-        if not 0 <= idx < protocol.n_tasks:
-            raise UsageError(f"task {task!r} not in {protocol.name}: valid 0..{protocol.n_tasks - 1} "
-                             f"or {', '.join(protocol.tasks)}")
-        return idx
-
     @staticmethod
     def _hard_reset(protocol) -> bool:
         return bool(protocol.options.get("hard_reset", False))
