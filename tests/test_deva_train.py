@@ -215,7 +215,7 @@ def test_a_killed_training_resumes_on_the_same_loss_curve(tmp_path, stop_after, 
     kw = dict(overrides=["tokenizer.steps=3"], steps=6, batch=2, save_every=2, log_every=1)
     full = train_stage(1, d, out=tmp_path / "full", **kw)
     cut = train_stage(1, d, out=tmp_path / "cut", stop_after=stop_after, **kw)
-    assert (cut / "optimizer.safetensors").is_file() and (cut / "train_state.json").is_file()
+    assert len(list(cut.glob("resume-*.optimizer.safetensors"))) == 1 and (cut / "train_state.json").is_file()
     progress = read_config(cut)["meta"]["progress"]
     assert progress["step"] == (stop_after - 1 if stop_after <= 3 else stop_after - 4)
     assert progress["phase"] == ("tokenizer" if stop_after <= 3 else "stage1")
@@ -231,7 +231,7 @@ def test_a_killed_training_resumes_on_the_same_loss_curve(tmp_path, stop_after, 
     m_full, _, meta = load_checkpoint(full)
     m_cut, _, meta_cut = load_checkpoint(cut)
     assert all(torch.equal(x, y) for x, y in zip(m_full.state_dict().values(), m_cut.state_dict().values()))
-    assert not (cut / "optimizer.safetensors").exists() and "progress" not in meta_cut
+    assert not list(cut.glob("resume-*")) and not (cut / "train_state.json").exists() and "progress" not in meta_cut
     assert meta["stage1"]["heldout"] == meta_cut["stage1"]["heldout"]
     if stop_after == 5:   # the tokenizer was frozen after its phase: stage 1 did not move it
         assert all(torch.equal(x, y) for x, y in zip(mid.tokenizer.state_dict().values(),
@@ -257,7 +257,7 @@ def test_resume_after_sigkill_through_the_cli(tmp_path):
     d = write_dataset(tmp_path / "data", episodes=2)
     out = tmp_path / "ck"
     cmd = [sys.executable, "-m", "deva_bench.cli", "train", "deva", "--stage", "1", "--data", str(d), "--out", str(out),
-           "--set", "tokenizer.steps=1", "--steps", "100", "--batch", "1", "--save-every", "2", "--threads", "1"]
+           "--set", "tokenizer.steps=1", "--steps", "60", "--batch", "1", "--save-every", "2", "--threads", "1"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=cli_env())
     try:
         deadline = time.time() + 120
@@ -270,14 +270,14 @@ def test_resume_after_sigkill_through_the_cli(tmp_path):
         if proc.poll() is None:
             proc.kill()
     step = read_config(out)["meta"]["progress"]["step"]
-    assert step < 99
+    assert step < 59
     done = subprocess.run([*cmd[:3], "train", "deva", "--stage", "1", "--data", str(d), "--out", str(out), "--resume",
                            "--threads", "1", "--log-every", "1000"], capture_output=True, text=True, env=cli_env(),
                           timeout=600)
     assert done.returncode == 0, done.stderr
-    assert f"resuming stage1 at step {step + 1} of 100" in done.stdout
+    assert f"resuming stage1 at step {step + 1} of 60" in done.stdout
     hist = _history(out)
-    assert [r["step"] for r in hist if r["phase"] == "stage1"] == list(range(100))
+    assert [r["step"] for r in hist if r["phase"] == "stage1"] == list(range(60))
     assert load_checkpoint(out)[2]["stages_done"] == [1]
 
 
@@ -401,3 +401,29 @@ def test_float16_targets_as_recorded_give_a_finite_depth_scale_and_loss(tmp_path
     assert np.isfinite(ds.depth_scale) and 0.9 < ds.depth_scale <= 1.0
     out = train_stage(1, tmp_path / "d", out=tmp_path / "ck", overrides=["tokenizer.steps=1"], steps=2, batch=2)
     assert np.isfinite(json.loads((out / "config.json").read_text())["meta"]["stage1"]["last_loss"])
+
+
+def test_a_kill_just_before_the_resume_state_commit_resumes_from_the_previous_state(tmp_path, monkeypatch):
+    """The weights and optimizer files of the new step are written, train_state.json is not: the
+    resume uses the previous, consistent state and still ends on the uninterrupted curve."""
+    import deva_bench.models.deva.train as tr
+
+    d = write_dataset(tmp_path / "data", episodes=3)
+    kw = dict(overrides=["tokenizer.steps=1"], steps=8, batch=2, save_every=2)
+    full = tr.train_stage(1, d, out=tmp_path / "full", **kw)
+    real, calls = tr.write_json, []
+
+    def write_json(path, doc):
+        if path.name == tr.STATE:
+            calls.append(doc["step"])
+            if len(calls) == 2:
+                raise KeyboardInterrupt("killed")
+        return real(path, doc)
+    monkeypatch.setattr(tr, "write_json", write_json)
+    with pytest.raises(KeyboardInterrupt):
+        tr.train_stage(1, d, out=tmp_path / "cut", **kw)
+    monkeypatch.setattr(tr, "write_json", real)
+    assert json.loads((tmp_path / "cut" / "train_state.json").read_text())["step"] == calls[0] == 1
+    assert len(list((tmp_path / "cut").glob("resume-*.weights.safetensors"))) == 2   # the torn one is unused
+    tr.train_stage(1, d, out=tmp_path / "cut", resume=True)
+    assert [r["total"] for r in _history(full)] == [r["total"] for r in _history(tmp_path / "cut")]

@@ -6,10 +6,11 @@ stage 2 (+ action expert and fusion; decoders frozen but their losses and guidan
 graph, so their gradients reach the video features). AdamW with the paper's piecewise schedule
 (:func:`lr_factor`), gradient clipping, bf16 autocast on CUDA.
 
-Every ``train.save_every`` steps the output directory gets a resumable checkpoint: the weights,
-``optimizer.safetensors`` (AdamW moments, torch RNG state) and ``train_state.json`` (step,
-scheduler, param groups, the batch sampler's RNG); ``--resume`` continues a killed run on the
-same loss curve. ``history.jsonl`` holds every step's losses, ``losses.png`` plots them; at the end
+Every ``train.save_every`` steps the output directory gets a resumable checkpoint: the weights
+and AdamW moments + torch RNG state (``resume-<phase>-<step>.*.safetensors``) and
+``train_state.json`` naming them (step, scheduler, param groups, the batch sampler's RNG; written
+last, so a kill at any moment leaves a consistent state); ``--resume`` continues a killed run on
+the same loss curve. ``history.jsonl`` holds every step's losses, ``losses.png`` plots them; at the end
 of each phase the held-out episodes' losses are reported, with the video expert's sampled
 prediction next to copying the current frame.
 """
@@ -31,7 +32,7 @@ from deva_bench.models.deva.checkpoint import CONFIG, read_config, write_json
 from deva_bench.models.deva.data import EpisodeDataset, Sample, dataset_spec
 from deva_bench.models.deva.model import Batch, DevaModel
 
-OPTIMIZER, STATE, HISTORY, PLOT = "optimizer.safetensors", "train_state.json", "history.jsonl", "losses.png"
+STATE, HISTORY, PLOT = "train_state.json", "history.jsonl", "losses.png"
 LOG_TERMS = ("total", "recon", "video", "affordance", "depth", "action")
 
 
@@ -145,8 +146,12 @@ def train(model: DevaModel, batches: Callable[[int], Batch], stage, steps: int, 
 
 
 # -- resume state ------------------------------------------------------------------------------------
-def save_train_state(out: Path, phase, step: int, opt, sched, sampler: BatchSampler) -> None:
-    """Optimizer moments + torch RNG (safetensors) and the rest (JSON), both atomically; no pickle."""
+def save_train_state(out: Path, phase, step: int, model: DevaModel, opt, sched, sampler: BatchSampler,
+                     meta: dict, stats: dict) -> None:
+    """The resume state of ``step``: ``resume-<phase>-<step>.weights/.optimizer.safetensors`` (weights;
+    AdamW moments and the torch RNG), then ``train_state.json`` naming them (step, scheduler, param
+    groups, the batch sampler's RNG, meta, stats): the JSON is the commit point, so a kill at any
+    moment leaves the previous consistent state. No pickle."""
     from safetensors.torch import save_file
 
     sd = opt.state_dict()
@@ -157,22 +162,37 @@ def save_train_state(out: Path, phase, step: int, opt, sched, sampler: BatchSamp
                 tensors[f"state.{pid}.{k}"] = v.detach().to("cpu").contiguous()
             else:
                 scalars[f"{pid}.{k}"] = v
-    tmp = out / (OPTIMIZER + ".tmp")
-    save_file(tensors, str(tmp), metadata={"step": str(step)})
-    tmp.replace(out / OPTIMIZER)
-    write_json(out / STATE, {"phase": phase, "step": step, "param_groups": sd["param_groups"], "scalars": scalars,
-                             "scheduler": sched.state_dict(), "numpy_rng": sampler.rng.bit_generator.state})
+    tag = f"resume-{phase}-{step}"
+    files = {"weights": f"{tag}.weights.safetensors", "optimizer": f"{tag}.optimizer.safetensors"}
+    weights = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
+    for name, data in (("weights", weights), ("optimizer", tensors)):
+        tmp = out / (files[name] + ".tmp")
+        save_file(data, str(tmp), metadata={"step": str(step)})
+        tmp.replace(out / files[name])
+    write_json(out / STATE, {"phase": phase, "step": step, "files": files, "param_groups": sd["param_groups"],
+                             "scalars": scalars, "scheduler": sched.state_dict(),
+                             "numpy_rng": sampler.rng.bit_generator.state, "meta": meta, "stats": stats})
+    for f in out.glob("resume-*.safetensors"):
+        if f.name not in files.values():
+            f.unlink(missing_ok=True)
+
+
+def read_train_state(out: Path) -> dict:
+    try:
+        return json.loads((out / STATE).read_text())
+    except (OSError, ValueError) as e:
+        raise UsageError(f"--resume {out}: unreadable {STATE} ({e})") from None
 
 
 def load_train_state(out: Path, opt, sched, sampler: BatchSampler) -> int:
-    """Restore what :func:`save_train_state` wrote; returns the next step to run."""
+    """Restore the optimizer, scheduler and RNG states of :func:`save_train_state`; returns the next step."""
     from safetensors.torch import load_file
 
+    doc = read_train_state(out)
     try:
-        doc = json.loads((out / STATE).read_text())
-        tensors = load_file(str(out / OPTIMIZER))
+        tensors = load_file(str(out / doc["files"]["optimizer"]))
     except (OSError, ValueError) as e:
-        raise UsageError(f"--resume {out}: unreadable resume state ({e})") from None
+        raise UsageError(f"--resume {out}: unreadable optimizer state ({e})") from None
     state: dict[int, dict] = {}
     for name, v in tensors.items():
         if name.startswith("state."):
@@ -356,17 +376,27 @@ def _check_targets(cfg, ds: EpisodeDataset, stage: int) -> None:
 
 
 def _resume_from(out: Path, stage: int, device: str):
-    """(model, stats, meta) of an unfinished training of ``stage`` in ``out``."""
-    from deva_bench.models.deva.checkpoint import load_checkpoint
+    """(model, stats, meta) of the unfinished training of ``stage`` in ``out`` (its last resume state)."""
+    from safetensors.torch import load_file
 
-    if not (out / CONFIG).is_file():
-        raise UsageError(f"--resume: {out} holds no checkpoint to resume")
-    progress = read_config(out).get("meta", {}).get("progress")
-    if not progress:
-        raise UsageError(f"--resume: {out} holds a finished training (nothing to resume)")
+    from deva_bench.models.deva.checkpoint import check_state
+    from deva_bench.models.deva.config import DevaConfig
+
+    if not (out / STATE).is_file():
+        what = "a finished training (nothing to resume)" if (out / CONFIG).is_file() else "no training to resume"
+        raise UsageError(f"--resume: {out} holds {what}")
+    doc = read_train_state(out)
+    progress = doc["meta"].get("progress", {})
     if progress.get("stage") != stage:
         raise UsageError(f"--resume: {out} is a stage {progress.get('stage')} training, not stage {stage}")
-    return load_checkpoint(out, device=device)
+    model = DevaModel(DevaConfig.from_dict(read_config(out)["config"])).to(device)
+    try:
+        found = load_file(str(out / doc["files"]["weights"]), device=device)
+    except (OSError, ValueError) as e:
+        raise UsageError(f"--resume {out}: unreadable weights ({e})") from None
+    check_state(model.state_dict(), found, f"--resume {out}")
+    model.load_state_dict(found)
+    return model, doc["stats"], doc["meta"]
 
 
 def train_stage(stage: int, data: str | Path, *, config: str | None = None, init: str | None = None,
@@ -389,7 +419,7 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
             raise UsageError("--resume continues the run in --out with its own config: drop --init/--config/--set")
         model, stats, meta = _resume_from(out, stage, device)
     else:
-        if (out / STATE).is_file() and (out / CONFIG).is_file() and read_config(out).get("meta", {}).get("progress"):
+        if (out / STATE).is_file():
             raise UsageError(f"--out {out} holds an unfinished training: pass --resume to continue it, or "
                              "choose another --out")
         model, meta = _model_for(stage, data, config, init, overrides, seed, device)
@@ -452,10 +482,11 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
             if budget[0] is not None:
                 budget[0] -= 1
             if not last and (stopping or (every and (step + 1) % every == 0)):
-                save_train_state(out, key, step, opt, sched, sampler)
+                now = {**meta, "progress": {"stage": stage, "phase": key, "step": step,
+                                            "phases_done": progress.get("phases_done", [])}}
                 write_history(out, history)
-                save_checkpoint(out, model, ds.stats(), {**meta, "progress": {
-                    "stage": stage, "phase": key, "step": step, "phases_done": progress.get("phases_done", [])}})
+                save_checkpoint(out, model, ds.stats(), now)        # for inspection; resume reads the state below
+                save_train_state(out, key, step, model, opt, sched, sampler, now, ds.stats())
                 if stopping or time.perf_counter() - last_plot[0] > 30:
                     plot_history(history, out / PLOT)
                     last_plot[0] = time.perf_counter()
@@ -482,8 +513,8 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
     meta = {**meta, "variant": cfg.summary(), "stages_done": sorted(set(meta.get("stages_done", [])) | {stage})}
     write_history(out, history)
     save_checkpoint(out, model, ds.stats(), meta)
-    for name in (OPTIMIZER, STATE):     # finished: nothing to resume, keep the checkpoint small
-        (out / name).unlink(missing_ok=True)
+    for f in [out / STATE, *out.glob("resume-*.safetensors")]:     # finished: nothing to resume
+        f.unlink(missing_ok=True)
     plot_history(history, out / PLOT)
     print(f"wrote {out} ({json.dumps(meta[f'stage{stage}'])})")
     return out
