@@ -274,3 +274,28 @@ def test_a_wrapper_that_reads_every_observation_gets_them_all():
     base = gym.make("CartPole-v1")
     assert not reads_every_observation(Plain(base))
     assert reads_every_observation(Plain(ImagePerturbation(base)))
+
+
+def test_policy_calls_time_out_wait_on_and_settle():
+    """The bounded call behind --episode-timeout, on a real thread: a late call times out and stays
+    pending (its value still arrives through ``wait``), errors are re-raised, ``settle`` tells a
+    stuck call from one that came back; unbounded calls run inline."""
+    import threading
+    import time
+
+    from deva_bench.runner.executors.policy_call import PolicyCalls, PolicyTimeout
+
+    calls = PolicyCalls(bounded=True)
+    go = threading.Event()
+    with pytest.raises(PolicyTimeout, match="policy call timed out after 0"):
+        calls.call(lambda: (go.wait(10), 42)[1], time.monotonic() + 0.05)
+    go.set()
+    assert calls.wait(time.monotonic() + 10) == 42
+    with pytest.raises(ZeroDivisionError):
+        calls.call(lambda: 1 / 0, time.monotonic() + 10)
+    with pytest.raises(PolicyTimeout):
+        calls.call(lambda: time.sleep(0.5), time.monotonic() + 0.01)
+    assert not calls.settle(0.01) and calls.settle(10)
+    assert calls.call(threading.current_thread, time.monotonic() + 10).name == "deva-bench-policy"
+    calls.close()
+    assert PolicyCalls(bounded=False).call(threading.current_thread) is threading.current_thread()

@@ -230,7 +230,8 @@ class _Driver:
             raise
         except Exception as e:  # noqa: BLE001 - the batch's episodes error out, run goes on
             for slot in slots:
-                self.finish(slot, short_error(e))
+                if slot in self.active:  # not already timed out while waiting
+                    self.finish(slot, short_error(e))
             return
         if actions is None:  # every slot of the call timed out
             return
