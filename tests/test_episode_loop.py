@@ -144,6 +144,18 @@ def test_recorder_sees_the_same_calls_through_the_pool(tmp_path):
 
 
 @pytest.mark.sim
+def test_pool_workers_render_the_same_pixels(tmp_path):
+    """Rendered yam (3 cameras): two pool workers (each with its own LP_NUM_THREADS / EGL device
+    settings) give the recorder bit-identical images, states and info to the in-process run."""
+    cfg = RunConfig(suite="yam", policy="yam_expert", tasks="0", rollouts=2, seeds=(0,), max_steps=4)
+    ref, pooled = CallLog(), CallLog()
+    run_evaluation(cfg, out=tmp_path / "in", progress=False, recorder_factory=lambda _d: ref)
+    run_evaluation(cfg, out=tmp_path / "pool", progress=False, recorder_factory=lambda _d: pooled,
+                   execution=ExecConfig(backend="pool", workers=2))
+    assert len(ref.log) == 2 and pooled.log == ref.log and len(pooled.spawned) == 1
+
+
+@pytest.mark.sim
 def test_recording_failure_is_record_error_never_the_episodes(tmp_path):
     rec = CallLog(fail_at=5)
     run = run_evaluation(RunConfig(**MW), out=tmp_path / "pool", progress=False, recorder_factory=lambda _d: rec,

@@ -12,9 +12,13 @@ from multiprocessing.connection import wait
 from typing import Any
 
 
-def worker_main(conn, protocols, env_kwargs, wrappers) -> None:
-    """A worker: answer commands until the parent says close or goes away (EOF on the pipe)."""
+def worker_main(conn, protocols, env_kwargs, wrappers, slot: int = 0, n_workers: int = 1) -> None:
+    """A worker: answer commands until the parent says close or goes away (EOF on the pipe). Its
+    EGL device and llvmpipe threads (worker_env.py) are set before any env is made."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    from deva_bench.runner.executors.worker_env import worker_env
+
+    os.environ.update(worker_env(slot, n_workers))
     from deva_bench.runner.executors.host import EnvHost
 
     host = EnvHost(protocols, env_kwargs, wrappers)
@@ -67,7 +71,7 @@ class PoolTransport:
 
     def _spawn(self, slot: int) -> None:
         parent, child = self.ctx.Pipe()
-        proc = self.ctx.Process(target=worker_main, args=(child, *self.init_args), daemon=True,
+        proc = self.ctx.Process(target=worker_main, args=(child, *self.init_args, slot, self.n_slots), daemon=True,
                                 name=f"deva-bench-worker-{slot}")
         proc.start()
         child.close()

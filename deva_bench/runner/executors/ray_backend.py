@@ -20,12 +20,15 @@ _ENV_VARS = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DEVA_RUNS_DIR", "LIBERO_CONFIG_P
 class EnvActor:
     """The actor: an EnvHost, plus the driver's import path and GL settings."""
 
-    def __init__(self, protocols, env_kwargs, wrappers, sys_path, env_vars):
+    def __init__(self, protocols, env_kwargs, wrappers, sys_path, env_vars, slot: int = 0, n_workers: int = 1):
         for k, v in env_vars.items():
             os.environ.setdefault(k, v)
         for p in reversed(sys_path):
             if p not in sys.path:
                 sys.path.insert(0, p)
+        from deva_bench.runner.executors.worker_env import worker_env
+
+        os.environ.update(worker_env(slot, n_workers))  # this node's GPUs / cores
         from deva_bench.runner.executors.host import EnvHost
 
         self.host = EnvHost(protocols, env_kwargs, wrappers)
@@ -74,7 +77,7 @@ class RayTransport:
         env_vars = {k: os.environ[k] for k in _ENV_VARS if k in os.environ}
         self.args = (protocols, env_kwargs, tuple(wrappers), list(sys.path), env_vars)
         self.cls = ray.remote(num_cpus=1, max_restarts=0)(EnvActor)
-        self.actors = [self.cls.remote(*self.args) for _ in range(n)]
+        self.actors = [self.cls.remote(*self.args, slot, n) for slot in range(n)]
         self.inflight: dict = {}  # object ref -> slot
 
     @property
@@ -107,7 +110,7 @@ class RayTransport:
         for ref in [r for r, s in self.inflight.items() if s == slot]:
             del self.inflight[ref]
         self.ray.kill(self.actors[slot], no_restart=True)
-        self.actors[slot] = self.cls.remote(*self.args)
+        self.actors[slot] = self.cls.remote(*self.args, slot, len(self.actors))
 
     def pids(self) -> list[int]:
         return self.ray.get([a.pid.remote() for a in self.actors])

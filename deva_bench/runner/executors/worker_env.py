@@ -1,0 +1,48 @@
+"""Environment variables each pool worker / Ray actor gets before it makes an env (issue 14):
+
+- ``MUJOCO_EGL_DEVICE_ID``: on a node with several GPUs, worker ``slot`` renders on EGL device
+  ``devices[slot % len(devices)]``, so ``--workers N`` spreads renderers over the GPUs. ``devices``
+  is ``$DEVA_EGL_DEVICES`` (comma-separated EGL device indices) if set, else one per NVIDIA GPU
+  the driver lists (``/proc/driver/nvidia/gpus``). A ``MUJOCO_EGL_DEVICE_ID`` you set yourself is
+  kept for every worker. (EGL device order usually but not always follows the GPU order: set
+  ``DEVA_EGL_DEVICES`` where it does not.)
+- ``LP_NUM_THREADS``: without a GPU, MuJoCo's EGL renders with Mesa's llvmpipe, which starts a
+  thread per core in every process; N workers then oversubscribe the cores. Default: cores // N
+  (at least 1). A value you set yourself is kept.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Mapping, Sequence
+
+
+def nvidia_gpus() -> int:
+    """How many NVIDIA GPUs the kernel driver lists (0 without the driver)."""
+    d = Path("/proc/driver/nvidia/gpus")
+    try:
+        return sum(1 for _ in d.iterdir()) if d.is_dir() else 0
+    except OSError:
+        return 0
+
+
+def egl_devices(environ: Mapping[str, str], n_gpus: int) -> list[str]:
+    """The EGL device indices to spread workers over (empty: leave the choice to MuJoCo)."""
+    listed = [d.strip() for d in environ.get("DEVA_EGL_DEVICES", "").split(",") if d.strip()]
+    return listed or [str(i) for i in range(n_gpus)]
+
+
+def worker_env(slot: int, n_workers: int, environ: Mapping[str, str] | None = None, n_gpus: int | None = None,
+               cores: int | None = None) -> dict[str, str]:
+    """The variables to set in worker ``slot`` of ``n_workers`` (only those not set already)."""
+    environ = os.environ if environ is None else environ
+    n_gpus = nvidia_gpus() if n_gpus is None else n_gpus
+    cores = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1) \
+        if cores is None else cores
+    out: dict[str, str] = {}
+    devices: Sequence[str] = egl_devices(environ, n_gpus)
+    if "MUJOCO_EGL_DEVICE_ID" not in environ and len(devices) > 1:
+        out["MUJOCO_EGL_DEVICE_ID"] = devices[slot % len(devices)]
+    if "LP_NUM_THREADS" not in environ and n_gpus == 0:
+        out["LP_NUM_THREADS"] = str(max(1, cores // max(1, n_workers)))
+    return out
