@@ -257,7 +257,7 @@ def test_resume_after_sigkill_through_the_cli(tmp_path):
     d = write_dataset(tmp_path / "data", episodes=2)
     out = tmp_path / "ck"
     cmd = [sys.executable, "-m", "deva_bench.cli", "train", "deva", "--stage", "1", "--data", str(d), "--out", str(out),
-           "--set", "tokenizer.steps=1", "--steps", "60", "--batch", "1", "--save-every", "2", "--threads", "1"]
+           "--set", "tokenizer.steps=1", "--steps", "120", "--batch", "1", "--save-every", "2", "--threads", "1"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=cli_env())
     try:
         deadline = time.time() + 120
@@ -269,15 +269,16 @@ def test_resume_after_sigkill_through_the_cli(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    step = read_config(out)["meta"]["progress"]["step"]
-    assert step < 59
+    step = json.loads((out / "train_state.json").read_text())["step"]     # the committed resume state
+    assert read_config(out)["meta"]["progress"]["step"] >= step
+    assert step < 119
     done = subprocess.run([*cmd[:3], "train", "deva", "--stage", "1", "--data", str(d), "--out", str(out), "--resume",
                            "--threads", "1", "--log-every", "1000"], capture_output=True, text=True, env=cli_env(),
                           timeout=600)
     assert done.returncode == 0, done.stderr
-    assert f"resuming stage1 at step {step + 1} of 60" in done.stdout
+    assert f"resuming stage1 at step {step + 1} of 120" in done.stdout
     hist = _history(out)
-    assert [r["step"] for r in hist if r["phase"] == "stage1"] == list(range(60))
+    assert [r["step"] for r in hist if r["phase"] == "stage1"] == list(range(120))
     assert load_checkpoint(out)[2]["stages_done"] == [1]
 
 
@@ -293,6 +294,9 @@ def test_stage1_reports_heldout_against_copying_the_frame_and_plots_losses(tmp_p
     meta = json.loads((out / "config.json").read_text())["meta"]
     held = meta["stage1"]["heldout"]
     assert {"video", "affordance", "depth", "video_mse", "copy_mse"} <= set(held) and held["copy_mse"] > 0
+    start = meta["stage1"]["heldout_start"]      # the untrained decoders on the same held-out samples
+    assert set(start) == set(held) and start["copy_mse"] == held["copy_mse"]
+    assert "held-out at start (1 episode(s)): video=" in text
     assert "recon" in meta["tokenizer"]["heldout"] and meta["variant"]["variant"] == "decoupled"
     hist = _history(out)
     assert [r["phase"] for r in hist] == ["tokenizer"] * 4 + ["stage1"] * 3

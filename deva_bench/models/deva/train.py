@@ -11,8 +11,9 @@ and AdamW moments + torch RNG state (``resume-<phase>-<step>.*.safetensors``) an
 ``train_state.json`` naming them (step, scheduler, param groups, the batch sampler's RNG; written
 last, so a kill at any moment leaves a consistent state); ``--resume`` continues a killed run on
 the same loss curve. ``history.jsonl`` holds every step's losses, ``losses.png`` plots them; at the end
-of each phase the held-out episodes' losses are reported, with the video expert's sampled
-prediction next to copying the current frame.
+of each phase the held-out episodes' losses are reported (and, as the reference, the same losses
+before the phase trained: untrained decoders), with the video expert's sampled prediction next to
+copying the current frame.
 """
 from __future__ import annotations
 
@@ -445,8 +446,8 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
           f"{tc.steps} steps x batch {tc.batch}")
 
     trainable_tok = getattr(model.tokenizer, "trainable", False) and cfg.tokenizer.steps > 0
-    phases = ([("tokenizer", cfg.tokenizer.steps)] if trainable_tok and "tokenizer" not in meta
-              and not meta.get("stages_done") else []) + [(stage, tc.steps)]
+    tokenizer_done = "steps" in meta.get("tokenizer", {}) or bool(meta.get("stages_done"))
+    phases = ([("tokenizer", cfg.tokenizer.steps)] if trainable_tok and not tokenizer_done else []) + [(stage, tc.steps)]
     progress = meta.get("progress") or {}
     history = read_history(out) if resume else []
     budget, last_plot = [stop_after], [time.perf_counter()]
@@ -465,6 +466,9 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
             start = load_train_state(out, optimizer[1], optimizer[2], sampler)
             history = [r for r in history if r.get("phase") != key or r["step"] < start]
             print(f"resuming {key} at step {start} of {n_steps}")
+        else:   # the same held-out samples before training: what an untrained decoder / expert scores
+            meta = {**meta, key: {"heldout_start": heldout(model, ds, val_idx, phase, device=device)}}
+            print(_describe_heldout(meta[key]["heldout_start"], n_val).replace("held-out", "held-out at start", 1))
         t_phase = time.perf_counter()
 
         def log(step, rec, key=key, n_steps=n_steps):
@@ -501,7 +505,7 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
             return out
         res = heldout(model, ds, val_idx, phase, device=device)
         print(_describe_heldout(res, n_val))
-        record = {"steps": n_steps, "batch": tc.batch, "seed": seed, "data": str(data),
+        record = {**meta.get(key, {}), "steps": n_steps, "batch": tc.batch, "seed": seed, "data": str(data),
                   "seconds": round(time.perf_counter() - t_phase, 2),
                   "first_loss": next((r["total"] for r in history if r.get("phase") == key), None),
                   "last_loss": hist[-1]["total"] if hist else None, "heldout": res, "heldout_episodes": n_val}
