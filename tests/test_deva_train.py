@@ -366,7 +366,8 @@ def test_yam_delta_mask_and_percentile_normalisation_from_the_cli(tmp_path):
 
     cams = ("robot0_eye_in_hand", "head", "robot1_eye_in_hand")
     d = write_dataset(tmp_path / "data", cams=cams, action_dim=14, state_dim=14, targets=False)
-    (d / "dataset.json").write_text(json.dumps({"cameras": {"yam_bimanual": list(cams)}, "layout": "yam"}))
+    (d / "dataset.json").write_text(json.dumps({"metadata": {"cameras": list(cams), "layout": "yam", "action_dim": 14,
+                                                             "state_dim": 14}}))
     ck = tmp_path / "ck"
     assert cli(["train", "deva", "--stage", "2", "--variant", "action_only", "--data", str(d), "--out", str(ck),
                 "--steps", "1", "--batch", "1", "--set", "delta_mask=[6,-1,6,-1]", "--set", "action_norm=percentile",
@@ -431,3 +432,15 @@ def test_a_kill_just_before_the_resume_state_commit_resumes_from_the_previous_st
     assert len(list((tmp_path / "cut").glob("resume-*.weights.safetensors"))) == 2   # the torn one is unused
     tr.train_stage(1, d, out=tmp_path / "cut", resume=True)
     assert [r["total"] for r in _history(full)] == [r["total"] for r in _history(tmp_path / "cut")]
+
+
+def test_dataset_metadata_that_disagrees_is_a_one_line_error(tmp_path, capsys):
+    d = write_dataset(tmp_path / "data")
+    (d / "dataset.json").write_text(json.dumps({"metadata": {"cameras": None, "per_suite": {
+        "libero_spatial": {"cameras": list(CAMS)}, "metaworld_mt10": {"cameras": ["corner2"]}}}}))
+    args = ["train", "deva", "--stage", "1", "--data", str(d), "--steps", "1", "--out", str(tmp_path / "ck")]
+    assert cli(args) == 2
+    assert "the suites disagree on cameras" in capsys.readouterr().err
+    (d / "dataset.json").write_text(json.dumps({"metadata": {"cameras": list(CAMS), "action_dim": 9, "state_dim": 8}}))
+    assert cli(args) == 2
+    assert "metadata says action_dim 9, ep000.npz has 7" in capsys.readouterr().err

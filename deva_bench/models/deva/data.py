@@ -149,9 +149,12 @@ class EpisodeDataset:
 
 
 def dataset_spec(directory: Path) -> dict:
-    """What the episodes in ``directory`` hold: ``cameras`` (``dataset.json``'s order when it names
-    them, else the sorted ``images_*`` keys), ``action_dim`` and ``state_dim`` (from the arrays),
-    and ``layout`` when ``dataset.json`` names one (a string, or one value for all suites)."""
+    """What the episodes in ``directory`` hold: ``cameras``, ``action_dim``, ``state_dim`` and
+    ``layout`` (or None). From ``dataset.json``'s ``metadata`` when ``deva-bench record`` wrote one
+    (checked against the arrays; suites that disagree on a field are a one-line error), else from
+    the arrays (cameras: the sorted ``images_*`` keys, or ``dataset.json``'s camera order)."""
+    import json
+
     directory = Path(directory)
     files = sorted(f for f in directory.glob("*.npz") if not f.name.endswith(".tmp.npz"))
     if not files:
@@ -166,21 +169,33 @@ def dataset_spec(directory: Path) -> dict:
     if missing:
         raise UsageError(f"{files[0]}: no 2-D {missing[0]!r} array (T, dim)")
     have = sorted(k[len("images_"):] for k in keys if k.startswith("images_"))
-    cameras, layout = have, None
+    spec = {"cameras": have, "action_dim": int(dims["actions"]), "state_dim": int(dims["state"]), "layout": None}
     index = directory / "dataset.json"
+    doc = {}
     if index.is_file():
-        import json
-
         try:
             doc = json.loads(index.read_text())
-            listed, layouts = doc.get("cameras") or {}, doc.get("layout")
-        except (json.JSONDecodeError, AttributeError):
-            listed, layouts = {}, None
+        except (OSError, ValueError) as e:
+            raise UsageError(f"{index}: not a readable dataset index ({e})") from None
+    meta = doc.get("metadata") if isinstance(doc, dict) else None
+    if isinstance(meta, dict):
+        for key in ("cameras", "layout", "action_dim", "state_dim"):
+            if key in meta and meta[key] is None and meta.get("per_suite"):
+                per = {s: m.get(key) for s, m in meta["per_suite"].items()}
+                raise UsageError(f"{index}: the suites disagree on {key} ({per}); train on one suite's episodes")
+        for key in ("action_dim", "state_dim"):
+            if meta.get(key) is not None and meta[key] != spec[key]:
+                raise UsageError(f"{index}: metadata says {key} {meta[key]}, {files[0].name} has {spec[key]}")
+        if meta.get("cameras") and sorted(meta["cameras"]) == have:
+            spec["cameras"] = list(meta["cameras"])
+        spec["layout"] = meta.get("layout")
+    elif isinstance(doc, dict):      # an index without metadata: its per-suite camera lists give the order
+        listed = doc.get("cameras") or {}
         orders = {tuple(v) for v in (listed.values() if isinstance(listed, dict) else [listed]) if v}
         if len(orders) == 1 and sorted(next(iter(orders))) == have:
-            cameras = list(next(iter(orders)))
-        names = set(layouts.values()) if isinstance(layouts, dict) else {layouts} if isinstance(layouts, str) else set()
-        layout = next(iter(names)) if len(names) == 1 else None
-    if not cameras:
+            spec["cameras"] = list(next(iter(orders)))
+        if isinstance(doc.get("layout"), str):
+            spec["layout"] = doc["layout"]
+    if not spec["cameras"]:
         raise UsageError(f"{files[0]}: no images_<camera> arrays (record with a suite that renders cameras)")
-    return {"cameras": cameras, "action_dim": int(dims["actions"]), "state_dim": int(dims["state"]), "layout": layout}
+    return spec
