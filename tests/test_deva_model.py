@@ -51,6 +51,10 @@ def test_paper_parameter_counts_match_the_paper_table_exactly_or_by_the_document
     assert DIFFERENCE["depth"] - DIFFERENCE["affordance"] == 33            # our validity output channel
     assert PAPER["affordance"] - PAPER["depth"] == 8 * (1024 * 512 + 512)  # the paper's heads differ by FiLM only
     assert PAPER["fusion"] == 2561 * 2048
+    from deva_bench.bench.deva import bench_deva_params
+
+    rows = bench_deva_params()       # `deva-bench bench --mode deva-params`
+    assert rows["video DiT"]["diff"] == -8192 and "padding-mask" in rows["video DiT"]["why"]
 
 
 def test_paper_settings_per_suite_cite_the_appendix_tables():
