@@ -444,3 +444,17 @@ def test_dataset_metadata_that_disagrees_is_a_one_line_error(tmp_path, capsys):
     (d / "dataset.json").write_text(json.dumps({"metadata": {"cameras": list(CAMS), "action_dim": 9, "state_dim": 8}}))
     assert cli(args) == 2
     assert "metadata says action_dim 9, ep000.npz has 7" in capsys.readouterr().err
+
+
+def test_goal_image_samples_the_clips_last_frame(tmp_path):
+    from deva_bench.models.deva.config import override, tiny
+    from deva_bench.models.deva.train import _dataset_for
+
+    d = write_dataset(tmp_path / "data", steps=12)
+    cfg = override(tiny(), ["variant=goal_image"])
+    ds, full = _dataset_for(cfg, d), _dataset_for(tiny(), d)
+    s, f = ds.sample(1), full.sample(1)                     # episode 0, t = 1
+    assert s.frames.shape[0] == 2 and f.frames.shape[0] == 3
+    assert np.array_equal(s.frames[0], f.frames[0])
+    assert np.array_equal(s.frames[1], ds.episodes[0]["frames"][1 + cfg.clip_frames - 1])   # t + 8
+    assert s.affordance.shape[0] == 2
