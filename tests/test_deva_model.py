@@ -239,8 +239,9 @@ def test_every_variant_builds_trains_a_step_samples_and_round_trips(name, tmp_pa
     c = variant(name)
     m = fresh(c)
     b = make_batch(c)
-    b = dataclasses.replace(b, frames=b.frames[:, : 1 + c.predicted_frames], affordance=b.affordance[:, : 1 + c.predicted_frames],
-                            depth=b.depth[:, : 1 + c.predicted_frames], depth_valid=b.depth_valid[:, : 1 + c.predicted_frames])
+    n = 1 + c.predicted_frames
+    b = dataclasses.replace(b, frames=b.frames[:, :n], affordance=b.affordance[:, :n], depth=b.depth[:, :n],
+                            depth_valid=b.depth_valid[:, :n])
     before = {k: v.clone() for k, v in m.state_dict().items()}
     hist = train(m, lambda s: b, stage=2, steps=1)
     assert torch.isfinite(torch.tensor(hist[0]["total"])) and "action" in hist[0]

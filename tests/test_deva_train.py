@@ -310,8 +310,8 @@ def test_dims_cameras_and_layout_come_from_the_dataset(tmp_path, capsys):
     from deva_bench.policy.deva import DevaPolicy
 
     d = write_dataset(tmp_path / "data", cams=("corner2",), action_dim=4, state_dim=39)
-    (d / "dataset.json").write_text(json.dumps({"format": "deva-bench-npz/1", "cameras": {"metaworld_mt10": ["corner2"]},
-                                                "episodes": []}))
+    (d / "dataset.json").write_text(json.dumps({"format": "deva-bench-npz/1", "episodes": [],
+                                                "cameras": {"metaworld_mt10": ["corner2"]}}))
     ck = tmp_path / "ck"
     args = ["train", "deva", "--stage", "1", "--data", str(d), "--steps", "1", "--batch", "1", "--set",
             "tokenizer.steps=1"]
@@ -398,7 +398,8 @@ def test_float16_targets_as_recorded_give_a_finite_depth_scale_and_loss(tmp_path
     for e in range(2):
         save_arrays(tmp_path / "d" / f"ep{e}.npz", {
             "images_corner2": rng.integers(0, 256, (40, 32, 32, 3), dtype=np.uint8),
-            "actions": rng.normal(size=(40, 4)).astype(np.float32), "state": rng.normal(size=(40, 4)).astype(np.float32),
+            "actions": rng.normal(size=(40, 4)).astype(np.float32),
+            "state": rng.normal(size=(40, 4)).astype(np.float32),
             "instruction": np.array("close the drawer"),     # 2 x 40 x 32 x 32 > 65504 (float16's max) pixels
             "affordance_corner2": rng.random((40, 32, 32)).astype(np.float16),
             "depth_corner2": rng.uniform(0.2, 1.0, (40, 32, 32)).astype(np.float16)})

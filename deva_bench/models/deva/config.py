@@ -154,7 +154,7 @@ class DevaConfig:
     video_features: str = "multi_step"       # multi_step | final_step
     freeze_video: bool = False               # stage 2 does not train the video expert
     action_norm: str = "minmax"              # minmax (LIBERO, RoboCasa) | percentile (YAM: 1st / 99th)
-    delta_mask: tuple[int, ...] = ()         # YAM (6, -1, 6, -1): n > 0 dims relative to the clip's state, n < 0 absolute
+    delta_mask: tuple[int, ...] = ()         # YAM (6, -1, 6, -1): n > 0 dims relative to the state, n < 0 absolute
     loss: LossConfig = field(default_factory=LossConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
 
@@ -209,7 +209,8 @@ class DevaConfig:
                              "(tokenizer.spatial_factor * video.patch == 16)")
         if self.clip_frames != 1 + self.video.future_frames * self.frame_stride:
             raise UsageError(f"config {self.name!r}: clip_frames ({self.clip_frames}) must be 1 + "
-                             f"video.future_frames * frame_stride (1 + {self.video.future_frames} * {self.frame_stride})")
+                             f"video.future_frames * frame_stride "
+                             f"(1 + {self.video.future_frames} * {self.frame_stride})")
         return self
 
     def _validate_switches(self) -> None:
@@ -222,7 +223,8 @@ class DevaConfig:
                 raise UsageError(f"{n}: {key} {value!r} unknown; valid: {', '.join(valid)}")
         decoders = [k for k, d in (("affordance", self.affordance), ("depth", self.depth)) if d.enabled]
         if self.variant in ("action_only", "unified") and decoders:
-            why = "has no video expert" if self.variant == "action_only" else "has no cross-attention for guidance tokens"
+            why = ("has no video expert" if self.variant == "action_only"
+                   else "has no cross-attention for guidance tokens")
             raise UsageError(f"{n}: variant {self.variant!r} {why}; turn the decoders off: "
                              + " ".join(f"--set {k}.enabled=false" for k in decoders))
         if self.variant in ("action_only", "unified") and self.video_features != "multi_step":

@@ -447,7 +447,8 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
 
     trainable_tok = getattr(model.tokenizer, "trainable", False) and cfg.tokenizer.steps > 0
     tokenizer_done = "steps" in meta.get("tokenizer", {}) or bool(meta.get("stages_done"))
-    phases = ([("tokenizer", cfg.tokenizer.steps)] if trainable_tok and not tokenizer_done else []) + [(stage, tc.steps)]
+    phases = [("tokenizer", cfg.tokenizer.steps)] if trainable_tok and not tokenizer_done else []
+    phases.append((stage, tc.steps))
     progress = meta.get("progress") or {}
     history = read_history(out) if resume else []
     budget, last_plot = [stop_after], [time.perf_counter()]
