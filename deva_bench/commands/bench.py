@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import json
 
-HELP = "measure harness overheads (e.g. --mode remote: latency added by the websocket protocol)"
+HELP = ("measure harness overheads (e.g. --mode remote: latency added by the websocket protocol; "
+        "--mode render: lazy rendering vs an official-style LIBERO loop)")
 
 MODES = {
     "remote": "deva_bench.bench.remote:bench_remote",
@@ -16,6 +17,8 @@ MODES = {
     "record": "deva_bench.bench.record:bench_record",
     "deva": "deva_bench.bench.deva:bench_deva",
     "deva-params": "deva_bench.bench.deva:bench_deva_params",
+    "render": "deva_bench.bench.render:bench_render",
+    "render-threads": "deva_bench.bench.render:bench_render_threads",
 }
 
 
@@ -25,6 +28,7 @@ def add_arguments(p):
     p.add_argument("--policy", choices=["remote"], help="`--policy remote`: same as --mode remote")
     p.add_argument("--record", choices=["rerun", "video"], help="recording overhead: same as --mode record --arg kind=...")
     p.add_argument("--n", type=int, default=None, help="number of repetitions (mode default if unset)")
+    p.add_argument("--max-steps", type=int, default=None, help="step cap per episode (modes that run episodes)")
     p.add_argument("--arg", action="append", metavar="KEY=VALUE", help="a keyword argument of the mode's function")
     p.add_argument("--json", metavar="PATH", help="also write the result to PATH (its folder must exist)")
 
@@ -52,12 +56,16 @@ def main(args) -> int:
         mode = mode or {"libero": "execution", "metaworld": "metaworld"}.get(sim)
         if mode is None:
             raise UsageError(f"bench has no mode for {sim} suites; use --mode {{{','.join(sorted(MODES))}}}")
-        if mode in ("execution", "record"):
+        if mode in ("execution", "record", "render", "render-threads"):
             kwargs.setdefault("suite", args.suite)
     if mode is None:
         raise UsageError(f"give SUITE, --policy remote, --record KIND or --mode {{{','.join(sorted(MODES))}}}")
     if args.n is not None:
         kwargs["n"] = args.n
+    if args.max_steps is not None:
+        if args.max_steps < 1:
+            raise UsageError(f"--max-steps must be >= 1, got {args.max_steps}")
+        kwargs["max_steps"] = args.max_steps
     fn = load_ref(MODES[mode])
     try:
         result = fn(**kwargs)

@@ -1,7 +1,7 @@
 """Flag groups shared by ``run``, ``perturb`` and ``record``, and the settings built from them.
 
-Execution flags (--backend, --workers, --address, --episode-timeout, --retry-crashed, --fast-render)
-give an :class:`~deva_bench.runner.executors.base.ExecConfig`; recording flags (--record,
+Execution flags (--backend, --workers, --address, --episode-timeout, --retry-crashed, --fast-render,
+--lazy-render, --egl-devices) give an :class:`~deva_bench.runner.executors.base.ExecConfig`; recording flags (--record,
 --max-videos, --record-raw, --record-cameras) give a recorder factory for ``run_evaluation``.
 """
 from __future__ import annotations
@@ -23,6 +23,12 @@ def add_execution_arguments(p) -> None:
                    help="pool/ray: rerun once an episode whose worker crashed or timed out")
     g.add_argument("--fast-render", action="store_true",
                    help="no shadows/reflections/multisampling: faster, changes images (recorded in the manifest)")
+    g.add_argument("--lazy-render", action="store_true",
+                   help="render cameras only for the steps whose observation is read (policy query, recorder): "
+                        "same outcomes, ~3x faster LIBERO with chunked policies (recorded in the manifest)")
+    g.add_argument("--egl-devices", default=None, metavar="0,1",
+                   help="pool/ray on a GPU node: EGL devices to spread the workers' renderers over, round-robin "
+                        "(default: $DEVA_EGL_DEVICES, else every GPU)")
 
 
 def exec_config_from_args(args):
@@ -36,9 +42,26 @@ def exec_config_from_args(args):
         backend = "pool" if workers is not None and workers > 1 else "inprocess"
     if workers is None:
         workers = 1 if backend == "inprocess" else default_workers()
+    set_egl_devices(getattr(args, "egl_devices", None))
     return ExecConfig(backend=backend, workers=workers, address=getattr(args, "address", None),
                       episode_timeout=getattr(args, "episode_timeout", None),
-                      retry_crashed=bool(getattr(args, "retry_crashed", False)))
+                      retry_crashed=bool(getattr(args, "retry_crashed", False)),
+                      lazy_observations=bool(getattr(args, "lazy_render", False)))
+
+
+def set_egl_devices(text: str | None) -> None:
+    """``--egl-devices 0,1``: checked (distinct integers >= 0), then put in ``$DEVA_EGL_DEVICES``,
+    which the workers read (runner/executors/worker_env.py). None leaves the variable alone."""
+    import os
+
+    from deva_bench.errors import UsageError
+
+    if text is None:
+        return
+    parts = [t.strip() for t in text.split(",")]
+    if not parts or not all(t.isdigit() for t in parts) or len(set(parts)) != len(parts):
+        raise UsageError(f"bad --egl-devices {text!r}: expected distinct device indices like 0,1")
+    os.environ["DEVA_EGL_DEVICES"] = ",".join(parts)
 
 
 def add_record_arguments(p) -> None:

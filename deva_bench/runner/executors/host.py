@@ -10,9 +10,9 @@ the env runs), keeps it for the episodes of the same task, and answers commands 
 
 ``observe`` (bool) says whether anyone (policy, recorder) will read the observation this step
 returns. An unread observation is not sent back (``obs`` is None in the reply), and an env that can
-skip rendering it is told through ``set_observation_needed(bool)`` on the unwrapped env, if it has
-that method (lazy rendering, issue 14). A wrapper with ``reads_every_observation = True`` (e.g. an
-image-space perturbation) makes every observation read.
+skip rendering it is told by setting ``render_next`` on the unwrapped env, if it has that
+attribute (lazy rendering, issue 14; see deva_bench/envs/base.py). A wrapper with
+``reads_every_observation = True`` (e.g. an image-space perturbation) makes every observation read.
 """
 from __future__ import annotations
 
@@ -85,9 +85,9 @@ class EnvHost:
             return ("error", "step without an env (worker lost its env)")
         observe = bool(observe) or reads_every_observation(self.env)
         try:
-            hint = getattr(self.env.unwrapped, "set_observation_needed", None)
-            if hint is not None:
-                hint(observe)
+            inner = self.env.unwrapped
+            if hasattr(inner, "render_next"):  # SuiteEnv (and --sim-python clients): see envs/base.py
+                inner.render_next = observe
             obs, reward, terminated, truncated, info = self.env.step(action)
         except Exception as e:  # noqa: BLE001
             self.drop()

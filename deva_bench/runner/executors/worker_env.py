@@ -2,8 +2,10 @@
 
 - ``MUJOCO_EGL_DEVICE_ID``: on a node with several GPUs, worker ``slot`` renders on EGL device
   ``devices[slot % len(devices)]``, so ``--workers N`` spreads renderers over the GPUs. ``devices``
-  is ``$DEVA_EGL_DEVICES`` (comma-separated EGL device indices) if set, else one per NVIDIA GPU
-  the driver lists (``/proc/driver/nvidia/gpus``). A ``MUJOCO_EGL_DEVICE_ID`` you set yourself is
+  is ``$DEVA_EGL_DEVICES`` (comma-separated EGL device indices; ``--egl-devices``) if set, else
+  ``$CUDA_VISIBLE_DEVICES`` if it lists indices (robosuite insists on one of those; with GPU
+  UUIDs there no device is assigned), else one per NVIDIA GPU the driver lists
+  (``/proc/driver/nvidia/gpus``). A ``MUJOCO_EGL_DEVICE_ID`` you set yourself is
   kept for every worker. (EGL device order usually but not always follows the GPU order: set
   ``DEVA_EGL_DEVICES`` where it does not.)
 - ``LP_NUM_THREADS``: without a GPU, MuJoCo's EGL renders with Mesa's llvmpipe, which starts a
@@ -29,7 +31,12 @@ def nvidia_gpus() -> int:
 def egl_devices(environ: Mapping[str, str], n_gpus: int) -> list[str]:
     """The EGL device indices to spread workers over (empty: leave the choice to MuJoCo)."""
     listed = [d.strip() for d in environ.get("DEVA_EGL_DEVICES", "").split(",") if d.strip()]
-    return listed or [str(i) for i in range(n_gpus)]
+    if listed:
+        return listed
+    visible = [d.strip() for d in environ.get("CUDA_VISIBLE_DEVICES", "").split(",") if d.strip()]
+    if visible:  # robosuite requires MUJOCO_EGL_DEVICE_ID to be one of these; UUIDs give no index to use
+        return visible if all(d.isdigit() for d in visible) else []
+    return [str(i) for i in range(n_gpus)]
 
 
 def worker_env(slot: int, n_workers: int, environ: Mapping[str, str] | None = None, n_gpus: int | None = None,
