@@ -25,3 +25,20 @@ def resize_with_pad(image: np.ndarray, height: int, width: int) -> np.ndarray:
     canvas = Image.new(scaled.mode, (width, height), 0)
     canvas.paste(scaled, (max(0, int((width - new_w) / 2)), max(0, int((height - new_h) / 2))))
     return np.asarray(canvas)
+
+
+def jpeg_lanczos_resize(image: np.ndarray, height: int, width: int, quality: int = 95) -> np.ndarray:
+    """JPEG round trip (``quality``, 4:2:0), then a Lanczos resize to ``height x width`` (PIL, antialiased
+    on downscaling): the steps of OpenVLA-OFT's ``resize_image_for_policy``
+    (experiments/robot/openvla_utils.py: tf.image.encode_jpeg + decode_image + resize lanczos3,
+    antialias=True, round and clip), done with PIL instead of TensorFlow: the same operations, not
+    bit-identical (different JPEG decoder DCT and Lanczos kernel sampling)."""
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8)).save(buf, format="JPEG", quality=quality)
+    buf.seek(0)
+    decoded = Image.open(buf).convert("RGB")
+    return np.asarray(decoded.resize((width, height), resample=Image.LANCZOS))

@@ -1,0 +1,11 @@
+name: oft_libero
+description: "OpenVLA-OFT LIBERO checkpoints served by OFT's vla-scripts/deploy.py (HTTP POST /act, json_numpy); keys, 224 JPEG+Lanczos resize, 8-dim proprio and gripper conventions of OFT's run_libero_eval.py; chunk of 8 run open loop."
+adapter: "deva_bench.policy.remote.transports.oft_http:OftHttpPolicy"
+args:
+  url: http://127.0.0.1:8777   # deploy.py's default port
+  mapping: oft_libero          # deva_bench/policy/remote/mapping.py OftLiberoMapping (conventions cited there)
+  retries: 3
+  backoff: 0.25
+  timeout: 300.0               # the first call loads CUDA kernels
+chunk:
+  execute: 8                   # run_libero_eval.py num_open_loop_steps = NUM_ACTIONS_CHUNK = 8
