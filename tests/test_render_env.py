@@ -152,8 +152,8 @@ def test_render_report_prints_every_row_and_the_ratios():
 
 
 def test_bench_render_refuses_bad_arguments_before_running():
-    for argv, what in ((["--arg", "variants=a_raw,zzz"], "unknown variant 'zzz'"), (["--max-steps", "0"], "--max-steps"),
-                       (["--arg", "repeats=0"], ">= 1")):
+    for argv, what in ((["--arg", "variants=a_raw,zzz"], "unknown variant 'zzz'"),
+                       (["--max-steps", "0"], "--max-steps"), (["--arg", "repeats=0"], ">= 1")):
         p = subprocess.run([*deva_cmd(), "bench", "libero_spatial", "--mode", "render", *argv], capture_output=True,
                            text=True, timeout=60, env=cli_env())
         assert p.returncode == 2 and what in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
@@ -176,3 +176,29 @@ def test_bench_render_runs_end_to_end_with_tiny_settings(tmp_path):
     assert res["ratios"]["c5_over_a"] > 0 and res["ratios"]["pool2_over_pool1"] > 0
     assert res["rss"]["episodes"] == 2 and res["rss"]["first_mb"] > 500  # a LIBERO env lives in this process
     assert any(line.startswith("c5_over_a = ") for line in res["table"]) and '"table"' in p.stdout
+
+
+@pytest.mark.parametrize("backend", ["inprocess", pytest.param("pool", marks=pytest.mark.sim)])
+def test_manifest_records_lazy_render_and_what_each_worker_gets(backend, tmp_path, monkeypatch):
+    from deva_bench.runner.run import RunConfig, run_evaluation
+
+    d = tmp_path / "suites"
+    d.mkdir()
+    (d / "toy.yaml").write_text(TOY_SUITE)
+    monkeypatch.setenv("DEVA_SUITES_DIR", str(d))
+    for k in ("LP_NUM_THREADS", "MUJOCO_EGL_DEVICE_ID", "DEVA_EGL_DEVICES", "CUDA_VISIBLE_DEVICES"):
+        monkeypatch.delenv(k, raising=False)
+    exe = _exec_config(["--lazy-render", "--backend", backend, "--workers", "1" if backend == "inprocess" else "2"])
+    run = run_evaluation(RunConfig(suite="toy", policy="zero", max_steps=3), out=tmp_path / "run", progress=False,
+                         execution=exe)
+    execution = json.loads((run / "manifest.json").read_text())["execution"]
+    assert execution["lazy_observations"] is True
+    if backend == "inprocess":
+        assert execution["worker_env"] == []
+    else:
+        from deva_bench.runner.executors.worker_env import nvidia_gpus, worker_env
+
+        assert execution["worker_env"] == [worker_env(s, 2) for s in (0, 1)]
+        if not nvidia_gpus():
+            want = str(max(1, len(os.sched_getaffinity(0)) // 2))
+            assert [w["LP_NUM_THREADS"] for w in execution["worker_env"]] == [want, want]

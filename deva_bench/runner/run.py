@@ -220,11 +220,14 @@ def env_kwargs_for(plan: Plan, all_cameras: bool = False) -> dict[str, dict[str,
 
 
 def execution_record(plan: Plan, exe: ExecConfig, env_kwargs: dict) -> dict[str, Any]:
-    """The manifest's ``execution`` section: backend, workers, resets, rendering."""
+    """The manifest's ``execution`` section: backend, workers, resets, rendering (``lazy_observations``:
+    --lazy-render; ``worker_env``: what each pool/Ray worker gets, computed here on the driver)."""
     from deva_bench.envs.base import suite_env_class
+    from deva_bench.runner.executors.worker_env import worker_env
 
     resets = {p.name: suite_env_class(p).reset_description(p) for p in plan.protocols}
-    return {**exe.to_dict(),
+    workers = 0 if exe.backend == "inprocess" else exe.workers
+    return {**exe.to_dict(), "worker_env": [worker_env(s, workers) for s in range(workers)],
             "env_reuse": "one env per task and worker, reused across its episodes; a fresh env after an error",
             "resets": resets, "env_kwargs": env_kwargs, "fast_render": plan.config.fast_render,
             "batching": "policy.act once per batch of ready observations" if exe.backend != "inprocess"
