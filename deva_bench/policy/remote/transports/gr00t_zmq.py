@@ -50,6 +50,10 @@ def _zmq():
     return zmq
 
 
+class ProtocolError(ValueError):
+    """A reply that is not this protocol (raised by the decoder)."""
+
+
 def _encode_default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         if obj.dtype.kind not in ALLOWED_KINDS:
@@ -71,24 +75,24 @@ def _decode_hook(obj: dict) -> Any:
     if NDARRAY_KEY in obj:
         data = obj.get(NPY_KEY)
         if not isinstance(data, bytes):
-            raise ValueError("ndarray entry without .npy bytes")
+            raise ProtocolError("ndarray entry without .npy bytes")
         try:
             arr = np.load(io.BytesIO(data), allow_pickle=False)
         except (ValueError, OSError, EOFError) as e:
-            raise ValueError(f"bad .npy payload ({e})") from None
+            raise ProtocolError(f"bad .npy payload ({e})") from None
         if not isinstance(arr, np.ndarray) or arr.dtype.kind not in ALLOWED_KINDS:
-            raise ValueError(f"array dtype {getattr(arr, 'dtype', '?')} not allowed (bool, int, uint, float only)")
+            raise ProtocolError(f"array dtype {getattr(arr, 'dtype', '?')} not allowed (bool, int, uint, float only)")
         return arr
     if MODALITY_KEY in obj:
         cfg = obj.get("as_json")
         if not isinstance(cfg, dict):
-            raise ValueError("ModalityConfig entry without 'as_json'")
+            raise ProtocolError("ModalityConfig entry without 'as_json'")
         return cfg
     return obj
 
 
 def _no_ext(code: int, data: bytes) -> Any:
-    raise ValueError(f"msgpack extension type {code} is not part of the protocol")
+    raise ProtocolError(f"msgpack extension type {code} is not part of the protocol")
 
 
 def unpackb(data: bytes) -> Any:
@@ -97,10 +101,10 @@ def unpackb(data: bytes) -> Any:
     try:
         return msgpack.unpackb(data, raw=False, object_hook=_decode_hook, ext_hook=_no_ext,
                                strict_map_key=False)
-    except ValueError:
+    except ProtocolError:
         raise
-    except (msgpack.UnpackException, TypeError, OverflowError, RecursionError) as e:
-        raise ValueError(f"not msgpack ({type(e).__name__}: {e})") from None
+    except (ValueError, msgpack.UnpackException, TypeError, OverflowError, RecursionError) as e:
+        raise ProtocolError(f"not msgpack ({type(e).__name__}: {e})") from None
 
 
 class Gr00tZmqPolicy(Policy):
