@@ -51,5 +51,46 @@ def test_recorder_keeps_successes_and_indexes_them(tmp_path):
     import json
 
     index = json.loads(rec.write_index(tmp_path, [Proto("s")], {"name": "p"}).read_text())
-    assert index["format"] == "deva-bench-npz/1" and index["cameras"] == {"s": ["agentview"]}
+    assert index["format"] == "deva-bench-npz/2" and index["cameras"] == {"s": ["agentview"]}
     assert read_episode(tmp_path / "s_t0_s0_e0.npz")["actions"].shape == (1, 2)
+
+
+def test_recorder_writes_guidance_targets_and_the_training_metadata(tmp_path):
+    """obs["guidance"] (datasets/probe.py) becomes affordance/depth targets; dataset.json's metadata
+    gives dims, cameras and layout (no overrides at training)."""
+    from deva_bench.datasets.guidance import camera_matrix
+    from deva_bench.datasets.metadata import read_metadata
+
+    class Proto:
+        name, simulator, cameras, resolution = "mw", "metaworld", ("corner2",), (8, 8)
+        options = {"state_layout": ["x", "y", "z", "g"]}
+
+    p = camera_matrix(90.0, [0, 0, 2.0], np.eye(3), 8, 8)
+    rec = DatasetRecorder(tmp_path, keep="all", protocols={"mw": Proto()})
+    key = EpisodeKey("mw", 0, 0, 0)
+
+    def obs(t):
+        contacts = np.full((1, 2, 3), np.nan, np.float32)
+        if t == 1:
+            contacts[0, 0] = [0.5, 0.5, 0.0]
+        return {"images": {"corner2": np.zeros((8, 8, 3), np.uint8)}, "state": np.zeros(4), "instruction": "go",
+                "guidance": {"contacts": contacts, "eef": np.zeros((1, 3), np.float32), "camera": {"corner2": p},
+                             "depth": {"corner2": np.full((8, 8), 1.0 + t, np.float32)}}}
+
+    rec.start_episode(key, {}, obs(0))
+    for t in range(1, 4):
+        rec.log_step(t, obs(t), np.zeros(4), 0.0, {"success": False})
+    rec.end_episode(EpisodeResult(key, False, 3, 0.1))
+    rec.write_index(tmp_path, [Proto()], {"name": "p"})
+    ep = read_episode(tmp_path / "mw_t0_s0_e0.npz")
+    assert ep["affordance_corner2"].shape == ep["depth_corner2"].shape == (3, 8, 8)
+    assert ep["affordance_source"][:, 0].tolist() == [1, 0, 1]          # frames 0 and 2: the first contact
+    assert ep["depth_corner2"][0, 0, 0] == 0 and ep["depth_corner2"][2, 0, 0] == 1
+    meta = read_metadata(tmp_path)
+    assert {k: meta[k] for k in ("action_dim", "state_dim", "cameras", "layout", "resolution")} == {
+        "action_dim": 4, "state_dim": 4, "cameras": ["corner2"], "layout": "single", "resolution": [8, 8]}
+    assert meta["state_layout"] == ["x", "y", "z", "g"] and meta["suites"] == ["mw"]
+    g = meta["guidance"]
+    assert g["affordance"] and g["depth"] and g["grippers"] == 1
+    assert g["affordance_source_counts"] == {"contact": 1, "first_contact": 2, "end_effector": 0}
+    assert read_metadata(tmp_path / "nowhere") is None

@@ -145,59 +145,6 @@ def test_train_cli_bad_input_exits_2(tmp_path, capsys):
     assert "valid: tiny, paper" in capsys.readouterr().err
 
 
-def test_projection_and_heatmap_targets():
-    from deva_bench.models.deva.targets import gaussian_heatmap, project, to_env_image
-
-    # a camera 2 m in front of the origin looking at it (world → pixel for a 64×64 image, f = 32)
-    k = np.array([[32.0, 0, 32], [0, 32.0, 32], [0, 0, 1]])
-    p = k @ np.concatenate([np.eye(3), np.array([[0.0], [0.0], [2.0]])], axis=1)
-    pix, z = project(np.array([[0.0, 0.0, 0.0], [0.5, -0.25, 0.0]]), p)
-    assert np.allclose(pix, [[32, 32], [28, 40]]) and np.allclose(z, 2.0)
-    hm = gaussian_heatmap(pix, (64, 64), sigma=2.0)
-    assert hm[32, 32] == pytest.approx(1.0) and hm[28, 40] == pytest.approx(1.0) and hm[0, 0] < 1e-6
-    assert gaussian_heatmap(np.zeros((0, 2)), (8, 8), 2.0).sum() == 0
-    assert to_env_image(hm)[28, 63 - 40] == pytest.approx(1.0)
-
-
-@pytest.mark.sim
-def test_libero_targets_align_with_env_images():
-    import mujoco
-
-    import deva_bench
-    from deva_bench.models.deva.targets import libero_targets
-
-    env = deva_bench.make("libero_spatial", 0, resolution=(128, 128))
-    try:
-        env.reset(seed=0, options={"init_state": 0})
-        t = libero_targets(env, CAMS, (128, 128))
-        assert set(t) == {f"{k}_{c}" for k in ("affordance", "depth") for c in CAMS}
-        assert all(v.shape == (128, 128) and v.dtype == np.float32 for v in t.values())
-        sim = env.unwrapped.sim.env.sim
-        model, data = sim.model._model, sim.data._data
-        # ray-cast through pixels of the upright camera image; the env-aligned depth map (mirrored
-        # left-right) must agree with the hit distance along the view axis
-        for cam in CAMS:
-            cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, cam)
-            f = 0.5 * 128 / np.tan(np.deg2rad(model.cam_fovy[cid]) / 2)
-            rot, pos = data.cam_xmat[cid].reshape(3, 3), data.cam_xpos[cid].copy()
-            errs, errs_unmirrored = [], []
-            for r in range(8, 128, 24):
-                for c in range(8, 128, 24):
-                    d_cam = np.array([(c + 0.5 - 64) / f, -(r + 0.5 - 64) / f, -1.0])
-                    vec = rot @ (d_cam / np.linalg.norm(d_cam))
-                    geom = np.zeros(1, dtype=np.int32)
-                    dist = mujoco.mj_ray(model, data, pos, vec, None, 1, -1, geom)
-                    if dist < 0:
-                        continue
-                    z = dist * float(-(rot[:, 2] @ vec))
-                    errs.append(abs(t[f"depth_{cam}"][r, 127 - c] - z))
-                    errs_unmirrored.append(abs(t[f"depth_{cam}"][r, c] - z))
-            assert len(errs) > 15 and np.median(errs) < 0.01, (cam, np.median(errs))
-            assert np.median(errs_unmirrored) > np.median(errs)
-    finally:
-        env.close()
-
-
 # -- the CPU recipe (issue 15, item 2) -------------------------------------------------------------
 def _history(out):
     return [json.loads(line) for line in (out / "history.jsonl").read_text().splitlines()]

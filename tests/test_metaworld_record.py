@@ -18,7 +18,7 @@ def test_record_writes_replayable_episodes(tmp_path, capsys):
                    "--out", str(out), "--no-progress", "--no-report"])
     assert rc == 0
     index = json.loads((out / "dataset.json").read_text())
-    assert index["format"] == "deva-bench-npz/1" and len(index["episodes"]) == 2
+    assert index["format"] == "deva-bench-npz/2" and len(index["episodes"]) == 2
     runs = {json.loads(line)["episode"]: json.loads(line) for line in (out / "episodes.jsonl").open()}
     for entry in index["episodes"]:
         ep = read_episode(out / entry["file"])

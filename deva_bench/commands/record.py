@@ -6,6 +6,7 @@ from pathlib import Path
 
 from deva_bench.errors import UsageError
 
+GUIDANCE_WRAPPER = "deva_bench.datasets.probe:wrap"   # adds obs["guidance"] in the env's process
 HELP = "write a policy's episodes as a training dataset (one npz per episode, docs/datasets.md)"
 
 
@@ -15,6 +16,8 @@ def add_arguments(p) -> None:
     add_run_arguments(p)
     p.add_argument("--keep", choices=("success", "all"), default="success",
                    help="which episodes to write (default: successful ones only)")
+    p.add_argument("--no-guidance", action="store_true",
+                   help="write no affordance/depth targets (default: from the MuJoCo simulator, docs/deva.md)")
 
 
 def main(args) -> int:
@@ -27,9 +30,14 @@ def main(args) -> int:
         raise UsageError("record does not resume; record into a new --out DIR")
     if not args.out:
         raise UsageError("give --out DIR (where the npz episodes go)")
-    cfg = config_from_args(args, command="record")
+    wrappers = () if args.no_guidance else (GUIDANCE_WRAPPER,)
+    cfg = config_from_args(args, command="record", env_wrappers=wrappers)
     protocols = resolve_suites(cfg.suite)
-    recorder = DatasetRecorder(Path(args.out), keep=args.keep)
+    if wrappers:
+        from deva_bench.datasets.probe import check_supported
+
+        check_supported(protocols, cfg.sim_python)
+    recorder = DatasetRecorder(Path(args.out), keep=args.keep, protocols={p.name: p for p in protocols})
     run_dir = run_evaluation(cfg, out=args.out, progress=not args.no_progress,
                              recorder_factory=lambda _run_dir: recorder)
     recorder.write_index(run_dir, protocols, cfg.policy)

@@ -2,17 +2,23 @@
 
 Keys of ``<out>/<suite>_t<task>_s<seed>_e<episode>.npz`` (T = steps of the episode):
 
-- ``images_<camera>``  uint8 (T, H, W, 3) per camera, upright, as the policy saw them
+- ``images_<camera>``  uint8 (T, H, W, 3) per camera, as the policy saw them
 - ``actions``          float32 (T, A): action t was chosen from observation t
 - ``state``            float32 (T, S): the suite's ``state`` at observation t
 - ``instruction``      str (0-d unicode array)
 - ``reward`` float32 (T,), ``success`` bool (T,): after action t
 - ``sim_obs`` float64 (T, D) where the suite exposes it (Meta-World: the 39-dim observation)
 
-Optional (training targets, :mod:`deva_bench.models.deva.data` reads them): ``affordance_<camera>``
-float32 (T, H, W) in [0, 1], ``depth_<camera>`` float32 (T, H, W) in metres.
+Guidance targets (``deva-bench record`` writes them unless ``--no-guidance``; how they are made:
+:mod:`deva_bench.datasets.guidance`), each camera at its image resolution and orientation:
 
-Everything but ``instruction`` has T rows. ``dataset.json`` in the same folder lists the episodes.
+- ``affordance_<camera>`` float16 (T, H, W) in [0, 1]: contact heatmap, per frame max-normalised
+- ``depth_<camera>``      float16 (T, H, W) in [0, 1]: relative depth, 0 near, 1 far, NaN = nothing seen
+- ``affordance_source``   int8 (T, G): per gripper 0 contact, 1 first contact, 2 end effector
+- ``affordance_fill``     float32 (T, G, 3): the world point a frame without contact uses
+
+Everything but ``instruction`` has T rows. ``dataset.json`` in the same folder lists the episodes
+and holds the dataset's ``metadata`` (:mod:`deva_bench.datasets.metadata`).
 :func:`save_arrays` is the one npz writer (atomic: a temp file, then rename).
 """
 from __future__ import annotations
@@ -23,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-FORMAT = "deva-bench-npz/1"
+FORMAT = "deva-bench-npz/2"   # 2: guidance targets (relative depth in [0, 1])
 
 
 def episode_filename(key) -> str:
@@ -62,6 +68,10 @@ class EpisodeBuffer:
         out["success"] = np.asarray(self.success, dtype=bool)
         if "sim_obs" in self.obs[0] and t:
             out["sim_obs"] = np.stack([np.asarray(o["sim_obs"], dtype=np.float64) for o in seen])
+        if "guidance" in self.obs[0] and t:
+            from deva_bench.datasets.guidance import episode_targets
+
+            out.update(episode_targets([o["guidance"] for o in seen]))
         return out
 
     def write(self, path: Path) -> Path:
@@ -81,7 +91,8 @@ def save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> Path:
 def write_episode(path: Path, images: dict[str, np.ndarray], actions, state, instruction: str,
                   affordance: dict[str, np.ndarray] | None = None,
                   depth: dict[str, np.ndarray] | None = None) -> Path:
-    """Write one episode from whole arrays (the format above; e.g. converted or synthetic data)."""
+    """Write one episode from whole arrays (the format above; e.g. converted or synthetic data).
+    ``affordance`` / ``depth``: per camera (T, H, W) in [0, 1] (depth relative, NaN = invalid)."""
     arrays: dict[str, np.ndarray] = {f"images_{c}": np.asarray(v, dtype=np.uint8) for c, v in images.items()}
     arrays.update(actions=np.asarray(actions, dtype=np.float32), state=np.asarray(state, dtype=np.float32),
                   instruction=np.array(str(instruction)))

@@ -11,7 +11,8 @@ from typing import Any, Callable, Sequence
 
 from deva_bench.errors import UsageError
 
-BUILTIN_WRAPPERS = ("deva_bench.perturb:wrap", "deva_bench.perturb:wrap_all_cameras")
+BUILTIN_WRAPPERS = ("deva_bench.perturb:wrap", "deva_bench.perturb:wrap_all_cameras",
+                    "deva_bench.datasets.probe:wrap")  # the last: guidance measurements for `record`
 EXTRA_WRAPPERS_ENV = "DEVA_EXTRA_WRAPPERS"
 
 
