@@ -83,7 +83,8 @@ class Gr00tStandIn:
 
     def action(self, batch):
         prefix = "" if self.layout == "nested" else "action."
-        act = {prefix + k: np.full((batch, HORIZON, 1), 0.01 * i, dtype=np.float32) for i, k in enumerate(KEYS["action"])}
+        act = {prefix + k: np.full((batch, HORIZON, 1), 0.01 * i, dtype=np.float32)
+               for i, k in enumerate(KEYS["action"])}
         act[prefix + "gripper"] = np.tile(GRIPPER[None, :, None], (batch, 1, 1))
         if self.mode == "shape":
             act[prefix + "gripper"] = np.zeros((batch, HORIZON, 2), np.float32)
@@ -121,7 +122,8 @@ class Gr00tStandIn:
                 if self.mode == "object" and request.get("endpoint") == "get_action":
                     buf = io.BytesIO()
                     np.save(buf, np.array([{"a": 1}], dtype=object), allow_pickle=True)
-                    self.sock.send(msgpack.packb([{"action.x": {"__ndarray_class__": True, "as_npy": buf.getvalue()}}, {}]))
+                    evil = {"__ndarray_class__": True, "as_npy": buf.getvalue()}
+                    self.sock.send(msgpack.packb([{"action.x": evil}, {}]))
                     continue
                 self.sock.send(msgpack.packb(result, default=ref_encode))
             except Exception as e:  # noqa: BLE001 - as server_client.py: {"error": str(e)}
@@ -234,8 +236,8 @@ def test_bad_arguments_and_spec():
     import deva_bench
     from deva_bench.runner.specs import check_policy_against_suite
 
-    for args, needle in [({"port": 0}, "port"), ({"host": "tcp://x"}, "host"), ({"mapping": "oft_libero"}, "unknown gr00t"),
-                         ({"layout": "x"}, "layout")]:
+    for args, needle in [({"port": 0}, "port"), ({"host": "tcp://x"}, "host"), ({"layout": "x"}, "layout"),
+                         ({"mapping": "oft_libero"}, "unknown gr00t")]:
         with pytest.raises(UsageError, match=needle):
             make_policy("gr00t_libero", args)
     policy = gr00t(5555)
@@ -265,3 +267,13 @@ def test_cli_run_libero_against_the_stand_in(tmp_path):
     assert first["annotation.human.action.task_description"] == [INSTRUCTION]
     man = json.loads((out / "manifest.json").read_text())
     assert man["status"] == "complete" and man["policy"]["name"] == "gr00t_libero"
+
+
+def test_cli_run_on_a_suite_that_does_not_fit_is_one_line_exit_2(tmp_path):
+    """The mapping's spec (7-dim actions, LIBERO cameras, 8-dim state) is checked before anything runs."""
+    p = subprocess.run([*deva_cmd(), "run", "metaworld_mt10", "--policy", "gr00t_libero", "--tasks", "0",
+                        "--rollouts", "1", "--max-steps", "2"], capture_output=True, text=True, timeout=120,
+                       env=cli_env(DEVA_RUNS_DIR=tmp_path / "runs"), stdin=subprocess.DEVNULL)
+    assert p.returncode == 2 and not (tmp_path / "runs").exists()
+    err = p.stderr.strip().splitlines()
+    assert len(err) == 1 and "policy 'gr00t_libero' vs suite 'metaworld_mt10'" in err[0] and "7-dim" in err[0], p.stderr

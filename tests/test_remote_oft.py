@@ -239,3 +239,13 @@ def test_cli_run_libero_against_the_stand_in(tmp_path):
         p = _run(server.url, tmp_path / "bad")
     rows = [json.loads(x) for x in (tmp_path / "bad" / "episodes.jsonl").read_text().splitlines()]
     assert len(rows) == 1 and "expected (T, 7)" in rows[0]["error"] and rows[0]["steps"] == 0, p.stderr[-2000:]
+
+
+def test_cli_run_on_a_suite_that_does_not_fit_is_one_line_exit_2(tmp_path):
+    """The mapping's spec (7-dim actions, LIBERO cameras, 8-dim state) is checked before anything runs."""
+    p = subprocess.run([*deva_cmd(), "run", "metaworld_mt10", "--policy", "oft_libero", "--tasks", "0",
+                        "--rollouts", "1", "--max-steps", "2"], capture_output=True, text=True, timeout=120,
+                       env=cli_env(DEVA_RUNS_DIR=tmp_path / "runs"), stdin=subprocess.DEVNULL)
+    assert p.returncode == 2 and not (tmp_path / "runs").exists()
+    err = p.stderr.strip().splitlines()
+    assert len(err) == 1 and "policy 'oft_libero' vs suite 'metaworld_mt10'" in err[0] and "7-dim" in err[0], p.stderr

@@ -291,8 +291,8 @@ class Gr00tLiberoMapping:
 
     def encode_batch(self, observations: list[Mapping[str, Any]]) -> dict[str, Any]:
         """B observations -> one batched GR00T observation (B = len(observations), T = 1)."""
-        video = {k: np.stack([np.asarray(_get(o, f"images.{cam}", self.name), dtype=np.uint8) for o in observations])[:, None]
-                 for k, cam in self.VIDEO.items()}
+        video = {k: np.stack([np.asarray(_get(o, f"images.{cam}", self.name), dtype=np.uint8)
+                              for o in observations])[:, None] for k, cam in self.VIDEO.items()}
         states = np.stack([_state(o, self.state_dim, self.name) for o in observations]).astype(np.float32)
         state = {k: np.ascontiguousarray(states[:, None, a:b]) for k, (a, b) in self.STATE.items()}
         texts = [str(_get(o, "instruction", self.name)) for o in observations]
