@@ -130,7 +130,7 @@ def test_hung_policy_is_bounded_by_episode_timeout_and_resume_continues(tmp_path
 
 def test_worker_env_spreads_egl_devices_and_caps_llvmpipe_threads():
     """Issue 14: per-worker EGL device (round robin over the GPUs, or $DEVA_EGL_DEVICES) and
-    LP_NUM_THREADS = cores // workers without a GPU; what the user set is kept."""
+    LP_NUM_THREADS = min(cores, 2 * cores // workers) without a GPU; what the user set is kept."""
     from deva_bench.runner.executors.worker_env import worker_env
 
     assert [worker_env(s, 4, {}, n_gpus=2, cores=16) for s in range(4)] == [
@@ -139,6 +139,9 @@ def test_worker_env_spreads_egl_devices_and_caps_llvmpipe_threads():
             for s in range(3)] == ["3", "5", "3"]
     assert worker_env(1, 4, {"MUJOCO_EGL_DEVICE_ID": "2"}, n_gpus=4, cores=16) == {}
     assert worker_env(0, 1, {}, n_gpus=1, cores=16) == {}  # one GPU: MuJoCo's default device
-    assert worker_env(0, 2, {}, n_gpus=0, cores=2) == {"LP_NUM_THREADS": "1"}
-    assert worker_env(0, 3, {}, n_gpus=0, cores=16) == {"LP_NUM_THREADS": "5"}
+    assert worker_env(0, 2, {}, n_gpus=0, cores=2) == {"LP_NUM_THREADS": "2"}  # measured best here
+    assert worker_env(0, 3, {}, n_gpus=0, cores=16) == {"LP_NUM_THREADS": "10"}
+    assert worker_env(0, 16, {}, n_gpus=0, cores=16) == {"LP_NUM_THREADS": "2"}
+    assert worker_env(0, 64, {}, n_gpus=0, cores=16) == {"LP_NUM_THREADS": "1"}
+    assert worker_env(0, 1, {}, n_gpus=0, cores=8) == {"LP_NUM_THREADS": "8"}
     assert worker_env(0, 8, {"LP_NUM_THREADS": "4"}, n_gpus=0, cores=2) == {}

@@ -127,10 +127,9 @@ def test_spawned_pool_workers_see_their_egl_device_and_llvmpipe_threads(tmp_path
         pool.close()
     assert got[0]["pid"] != got[1]["pid"] != os.getpid()
     assert [got[s]["made_with"]["MUJOCO_EGL_DEVICE_ID"] for s in (0, 1)] == ["3", "5"]
-    from deva_bench.runner.executors.worker_env import nvidia_gpus
+    from deva_bench.runner.executors.worker_env import lp_threads, nvidia_gpus
 
-    cores = len(os.sched_getaffinity(0))
-    want = None if nvidia_gpus() else str(max(1, cores // 2))
+    want = None if nvidia_gpus() else str(lp_threads(len(os.sched_getaffinity(0)), 2))
     assert [got[s]["made_with"]["LP_NUM_THREADS"] for s in (0, 1)] == [want, want]
     assert "MUJOCO_EGL_DEVICE_ID" not in os.environ  # the parent's environment is untouched
 
@@ -196,9 +195,9 @@ def test_manifest_records_lazy_render_and_what_each_worker_gets(backend, tmp_pat
     if backend == "inprocess":
         assert execution["worker_env"] == []
     else:
-        from deva_bench.runner.executors.worker_env import nvidia_gpus, worker_env
+        from deva_bench.runner.executors.worker_env import lp_threads, nvidia_gpus, worker_env
 
         assert execution["worker_env"] == [worker_env(s, 2) for s in (0, 1)]
         if not nvidia_gpus():
-            want = str(max(1, len(os.sched_getaffinity(0)) // 2))
+            want = str(lp_threads(len(os.sched_getaffinity(0)), 2))
             assert [w["LP_NUM_THREADS"] for w in execution["worker_env"]] == [want, want]

@@ -348,31 +348,36 @@ def lp_probe(suite: str, task: int, steps: int, seed: int) -> dict[str, Any]:
 
 
 def bench_render_threads(suite: str = "libero_spatial", task: int = 0, steps: int = 30, seed: int = 0,
-                         threads: str = "1,2,unset", processes: str = "1,2", n: int | None = None) -> dict[str, Any]:
+                         threads: str = "1,2,unset", processes: str = "1,2", repeats: int = 2,
+                         n: int | None = None) -> dict[str, Any]:
     """Median LIBERO step time (both cameras rendered) with LP_NUM_THREADS = each of ``threads``
-    ("unset": llvmpipe's own default, one thread per core) in each of ``processes`` concurrent
-    processes, run alternately."""
-    steps = int(n or steps)
+    ("unset": llvmpipe's own default, one thread per core; "0": render in the calling thread) in
+    each of ``processes`` concurrent fresh processes; the settings' order alternates between
+    ``repeats``; medians over them."""
+    steps, repeats = int(n or steps), int(repeats)
     settings = [t.strip() for t in str(threads).split(",") if t.strip()]
     counts = [int(p) for p in str(processes).split(",") if p.strip()]
     code = ("import json,sys; from deva_bench.bench.render import lp_probe; "
             "print(json.dumps(lp_probe(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]))))")
-    out = []
-    for k in counts:
-        for t in settings:
+    configs = [(k, t) for k in counts for t in settings]
+    got: dict[tuple[int, str], list[list[float]]] = {c: [] for c in configs}
+    for r in range(repeats):
+        for k, t in (configs if r % 2 == 0 else configs[::-1]):
             env = {key: v for key, v in os.environ.items() if key != "LP_NUM_THREADS"}
             env.setdefault("MUJOCO_GL", "egl")
             if t != "unset":
                 env["LP_NUM_THREADS"] = t
-            t0 = time.perf_counter()
             procs = [subprocess.Popen([sys.executable, "-c", code, suite, str(task), str(steps), str(seed + i)],
                                       env=env, stdout=subprocess.PIPE, text=True) for i in range(k)]
-            res = [json.loads(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
-            ms = [r["median_step_ms"] for r in res]
-            out.append({"processes": k, "LP_NUM_THREADS": t, "median_step_ms": round(statistics.median(ms), 1),
-                        "per_process_ms": [round(x, 1) for x in ms],
-                        "steps_per_s_all": round(sum(1000.0 / x for x in ms), 2),
-                        "wall_s": round(time.perf_counter() - t0, 1)})
-    return {"suite": suite, "task": task, "steps": steps, "cpu_count": os.cpu_count(), "rows": out,
+            got[(k, t)].append([json.loads(p.communicate()[0].strip().splitlines()[-1])["median_step_ms"]
+                                for p in procs])
+    out = []
+    for (k, t), runs in got.items():
+        ms = statistics.median(x for run in runs for x in run)
+        total = statistics.median(sum(1000.0 / x for x in run) for run in runs)
+        out.append({"processes": k, "LP_NUM_THREADS": t, "median_step_ms": round(ms, 1),
+                    "steps_per_s_all": round(total, 2), "per_repeat_ms": [[round(x, 1) for x in run] for run in runs]})
+    return {"suite": suite, "task": task, "steps": steps, "repeats": repeats, "cpu_count": os.cpu_count(),
+            "rows": out,
             "table": [f"{r['processes']} proc, LP_NUM_THREADS={r['LP_NUM_THREADS']:<5}: "
                       f"{r['median_step_ms']:.1f} ms/step, {r['steps_per_s_all']:.2f} steps/s total" for r in out]}

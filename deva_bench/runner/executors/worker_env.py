@@ -9,7 +9,8 @@
   kept for every worker. (EGL device order usually but not always follows the GPU order: set
   ``DEVA_EGL_DEVICES`` where it does not.)
 - ``LP_NUM_THREADS``: without a GPU, MuJoCo's EGL renders with Mesa's llvmpipe, which starts a
-  thread per core in every process; N workers then oversubscribe the cores. Default: cores // N
+  thread per core in every process; N workers then oversubscribe the cores. Default
+  (:func:`lp_threads`): about two render threads per core in all, ``min(cores, 2 * cores // N)``
   (at least 1). A value you set yourself is kept.
 """
 from __future__ import annotations
@@ -39,6 +40,16 @@ def egl_devices(environ: Mapping[str, str], n_gpus: int) -> list[str]:
     return [str(i) for i in range(n_gpus)]
 
 
+def lp_threads(cores: int, n_workers: int) -> int:
+    """llvmpipe threads per worker: ``min(cores, 2 * cores // N)``, at least 1. Measured on 2 cores
+    (docs/execution.md, ``bench --mode render-threads``): 2 processes rendering LIBERO every step
+    made 6.8 steps/s in all with 2 threads each, 6.0 with 1 (cores // N), 5.9 with 0; one process
+    4.7 with 2, 3.2 with 1. Some oversubscription keeps the cores busy while the other process
+    steps its physics; more than that is extrapolated, not measured here."""
+    n = max(1, n_workers)
+    return max(1, min(cores, 2 * cores // n))
+
+
 def worker_env(slot: int, n_workers: int, environ: Mapping[str, str] | None = None, n_gpus: int | None = None,
                cores: int | None = None) -> dict[str, str]:
     """The variables to set in worker ``slot`` of ``n_workers`` (only those not set already)."""
@@ -51,5 +62,5 @@ def worker_env(slot: int, n_workers: int, environ: Mapping[str, str] | None = No
     if "MUJOCO_EGL_DEVICE_ID" not in environ and len(devices) > 1:
         out["MUJOCO_EGL_DEVICE_ID"] = devices[slot % len(devices)]
     if "LP_NUM_THREADS" not in environ and n_gpus == 0:
-        out["LP_NUM_THREADS"] = str(max(1, cores // max(1, n_workers)))
+        out["LP_NUM_THREADS"] = str(lp_threads(cores, n_workers))
     return out
