@@ -24,7 +24,6 @@ BODY = """\
 defaults:
   simulator: libero_plus
   env_entry_point: "deva_bench.envs.libero_plus.env:LiberoPlusEnv"
-  preflight: "deva_bench.envs.libero_plus.preflight:preflight"
   settle_steps: 10
   settle_action: [0, 0, 0, 0, 0, 0, -1]
   cameras: [agentview, robot0_eye_in_hand]

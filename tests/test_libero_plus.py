@@ -91,5 +91,8 @@ def test_cli_run_two_variants(tmp_path):
     rows = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
     assert len(rows) == 2 and all(r["error"] is None and r["steps"] == 3 for r in rows)
     perts = [r["extra"]["perturbation"] for r in rows]
-    assert [x["axis"] for x in perts] == ["camera", "camera"]
-    assert [x["official"] for x in perts] == list(load_suite("libero_plus").tasks[:2])
+    first = list(load_suite("libero_plus").tasks[:2])               # task-map order: robot-init variants first
+    assert [x["axis"] for x in perts] == [catalog.lookup(t).axis for t in first] == ["robot_init", "robot_init"]
+    assert [x["official"] for x in perts] == first
+    assert all(x["params"]["robot_class"].startswith("MountedPanda") and len(x["params"]["init_qpos"]) == 7
+               for x in perts)

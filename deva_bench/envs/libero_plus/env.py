@@ -2,7 +2,9 @@
 
 The variant's bddl and init states come from the installed ``liberoplus`` package; the simulator is
 hf-libero's OffScreenRenderEnv (LiberoEnv's). Axes reproduced: camera (agentview moved after each
-reset), language (the variant's own bddl and instruction), noise (agentview image corrupted).
+reset), robot init (the variant's robot class's ``init_qpos`` given to hf-libero's robot before each
+reset, as LIBERO-Plus's robot class does: :mod:`.robot_init`), language (the variant's own bddl and
+instruction), noise (agentview image corrupted).
 Other axes raise a UsageError naming what is missing (they are not in suites/libero_plus.yaml)."""
 from __future__ import annotations
 
@@ -11,15 +13,14 @@ from typing import Any
 
 from deva_bench.envs.libero.env import LiberoEnv
 from deva_bench.envs.libero.loader import instruction_from_task_name
-from deva_bench.envs.libero_plus import catalog
+from deva_bench.envs.libero_plus import catalog, robot_init
 from deva_bench.envs.libero_plus.camera import apply_camera
 from deva_bench.envs.libero_plus.noise import corrupt
 from deva_bench.errors import UsageError
 
 MISSING = {"lighting": "LIBERO-Plus light scene XMLs (not on PyPI)",
            "background": "LIBERO-Plus table/background textures (not on PyPI)",
-           "layout": "LIBERO-Plus new-object assets and scene code (not reproduced on hf-libero)",
-           "robot_init": "LIBERO-Plus's 500 alternative Panda robot classes (not reproduced on hf-libero)"}
+           "layout": "LIBERO-Plus new-object assets and scene code (not reproduced on hf-libero)"}
 
 
 def bddl_language(path) -> str:
@@ -37,6 +38,7 @@ class LiberoPlusEnv(LiberoEnv):
 
     def __init__(self, suite: str = "libero_plus", task: int = 0, **kwargs: Any):
         self._camera_pose: dict | None = None
+        self._robot_init: dict | None = None
         super().__init__(suite, task, **kwargs)
 
     def _task_source(self):
@@ -62,6 +64,8 @@ class LiberoPlusEnv(LiberoEnv):
                "source_suite": v.suite, "base_task": v.base}
         if self._camera_pose is not None:
             out["params"]["agentview_pose"] = self._camera_pose
+        if self._robot_init is not None:
+            out["params"].update(self._robot_init)
         if v.axis == "noise":
             out["implementation"] = "deva-bench numpy/scipy re-implementation (not LIBERO-Plus's wand/skimage pixels)"
         return out
@@ -76,6 +80,8 @@ class LiberoPlusEnv(LiberoEnv):
         return {"perturbation": self.perturbation()}
 
     def _start_episode(self, seed, options):
+        if self.variant.axis == "robot_init":  # before LiberoEnv's sim.reset(): the reset builds the robot from it
+            self._robot_init = robot_init.apply_to_env(self.sim.env, self.variant.params["robot_init"])
         start = super()._start_episode(seed, options)
         if self.variant.axis == "camera":  # hard reset rebuilt the model: move the camera before any render
             self._camera_pose = apply_camera(self.sim.env.sim.model, "agentview", self.variant.params)
