@@ -268,6 +268,15 @@ def test_cli_run_libero_against_the_stand_in(tmp_path):
     man = json.loads((out / "manifest.json").read_text())
     assert man["status"] == "complete" and man["policy"]["name"] == "gr00t_libero"
 
+    down = tmp_path / "down"  # the stand-in is gone: the episode is an error, the run completes
+    p = subprocess.run([*deva_cmd(), "run", "libero_spatial", "--policy", "gr00t_libero", "--policy-arg",
+                        f"port={server.port}", "--policy-arg", "connect_timeout=0.5", "--tasks", "0", "--rollouts", "1",
+                        "--seeds", "0", "--max-steps", "16", "--out", str(down), "--no-progress"],
+                       capture_output=True, text=True, timeout=600, env=cli_env(), stdin=subprocess.DEVNULL)
+    rows = [json.loads(x) for x in (down / "episodes.jsonl").read_text().splitlines()]
+    assert len(rows) == 1 and rows[0]["steps"] == 0, p.stderr[-2000:]
+    assert "no reply to 'ping' within 0.5 s" in rows[0]["error"] and "\n" not in rows[0]["error"]
+
 
 def test_cli_run_on_a_suite_that_does_not_fit_is_one_line_exit_2(tmp_path):
     """The mapping's spec (7-dim actions, LIBERO cameras, 8-dim state) is checked before anything runs."""
