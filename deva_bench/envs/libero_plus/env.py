@@ -72,8 +72,10 @@ class LiberoPlusEnv(LiberoEnv):
 
     @classmethod
     def preflight(cls, protocol) -> None:
-        """The liberoplus package (UsageError naming the install) and LIBERO's verified assets."""
+        """The liberoplus package (UsageError naming the install), its robot-init classes, and LIBERO's
+        verified assets."""
         catalog.package_root()
+        robot_init.robot_classes()
         super().preflight(protocol)
 
     def _episode_extra(self) -> dict[str, Any]:
