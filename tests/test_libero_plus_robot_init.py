@@ -101,3 +101,14 @@ def test_variant_first_observation_equals_direct_computation():
     for c, img in ref_images.items():
         assert np.array_equal(obs["images"][c], img), c
     assert not np.array_equal(obs["state"], proprio_state(raw0, "robosuite"))
+
+
+def test_robot_file_parser_reads_literals_only(tmp_path):
+    good = tmp_path / "good.py"
+    good.write_text("import numpy as np\nclass A:\n    @property\n    def init_qpos(self):\n"
+                    "        return np.array([0, -1.5e-01, np.pi / 4, 2 * -0.5, 1, 2, 3])\nclass B(A):\n    pass\n")
+    assert robot_init.parse_robot_file(good) == {"A": (0.0, -0.15, np.pi / 4, -1.0, 1.0, 2.0, 3.0)}
+    bad = tmp_path / "bad.py"
+    bad.write_text("import numpy as np\nclass A:\n    def init_qpos(self):\n        return np.array([__import__('os').getpid()])\n")
+    with pytest.raises(ValueError, match="not a numeric literal"):
+        robot_init.parse_robot_file(bad)
