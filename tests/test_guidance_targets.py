@@ -232,6 +232,14 @@ def _run(env, steps, action=None, seed=0, options=None):
     return frames
 
 
+def _same_images_without_the_wrapper(env, frames, steps, **kw):
+    """The measurements' extra renders leave the policy's images bit-identical."""
+    plain = _run(env.unwrapped, steps, **kw)
+    for a, b in zip(frames, plain):
+        assert "guidance" not in b
+        assert all(np.array_equal(a["images"][c], b["images"][c]) for c in b["images"])
+
+
 @pytest.mark.sim
 def test_libero_guidance_matches_its_images_and_falls_back_to_the_eef():
     import deva_bench
@@ -242,6 +250,7 @@ def test_libero_guidance_matches_its_images_and_falls_back_to_the_eef():
         frames = _run(env, 3)
         check_scene(env, frames[-1], eef_cams=("agentview",), table_body="table")
         out = episode_targets([f["guidance"] for f in frames])
+        _same_images_without_the_wrapper(env, frames, 3)
     finally:
         env.close()
     assert out["affordance_source"].tolist() == [[2]] * 4      # no contact in 3 zero steps: eef
@@ -277,6 +286,7 @@ def test_yam_guidance_matches_its_images_for_both_grippers():
         frames = _run(env, 2, options={"episode_key": {"episode": 0}})
         assert frames[-1]["guidance"]["eef"].shape == (2, 3)
         check_scene(env, frames[-1], eef_cams=("head",), table_body="table")
+        _same_images_without_the_wrapper(env, frames, 2, options={"episode_key": {"episode": 0}})
     finally:
         env.close()
 
@@ -320,6 +330,21 @@ def test_record_writes_guidance_targets_and_metadata_metaworld(tmp_path):
     meta, [(entry, ep)] = _check_dataset(out, ("corner2",), "single", 4, 4, 1)
     src = ep["affordance_source"][:, 0]
     assert (src == 0).any() and entry["guidance"]["sources"]["contact"] == int((src == 0).sum())
+    assert (src == 1).any() and np.allclose(ep["affordance_fill"][src == 1], ep["affordance_fill"][src == 1][0])
+    # a frame without contact peaks where the first contact projects (corner2 is static)
+    import deva_bench
+    from deva_bench.datasets.probe import wrap
+
+    env = wrap(deva_bench.make("metaworld_mt10", 5, cameras=("corner2",))   # drawer-close-v3)
+    try:
+        obs, _ = env.reset(seed=entry["key"]["seed"], options={"init_state": entry["key"]["episode"]})
+        p = obs["guidance"]["camera"]["corner2"]
+    finally:
+        env.close()
+    t = int(np.flatnonzero(src == 1)[0])
+    pix, _ = project(ep["affordance_fill"][t, 0], p)
+    aff = ep["affordance_corner2"][t].astype(np.float32)
+    assert np.abs(np.array(np.unravel_index(aff.argmax(), aff.shape)) + 0.5 - pix[0]).max() <= 1.5
     manifest = json.loads((out / "manifest.json").read_text())
     assert "deva_bench.datasets.probe:wrap" in json.dumps(manifest)
 

@@ -151,8 +151,20 @@ class RobosuiteScene(MujocoScene):
         return np.array([data.site_xpos[r.eef_site_id] for r in self.rs.robots])
 
     def render_raw(self, camera: str, height: int, width: int):
-        """robosuite's (rgb, depth buffer) of ``camera``, bottom-up as robosuite returns them."""
-        return self.rs.sim.render(camera_name=camera, width=width, height=height, depth=True)
+        """robosuite's (rgb, depth buffer) of ``camera``, bottom-up as robosuite returns them; shadows
+        and reflections off for this render (depth does not change; a third of the cost on CPU GL)."""
+        import mujoco
+
+        sim = self.rs.sim
+        flags = sim._render_context_offscreen.scn.flags
+        keep = [(f, flags[f]) for f in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION)]
+        try:
+            for f, _ in keep:
+                flags[f] = 0
+            return sim.render(camera_name=camera, width=width, height=height, depth=True)
+        finally:
+            for f, v in keep:
+                flags[f] = v
 
     def render_depth(self, camera, height, width):
         model, _ = self.model_data()
