@@ -86,7 +86,7 @@ def test_runner_through_a_worker_matches_in_process(tmp_path, monkeypatch):
 @pytest.mark.sim
 def test_worker_errors_reach_the_runner_as_errors():
     pytest.importorskip("metaworld")
-    with pytest.raises(UsageError, match="out of range"):
+    with pytest.raises(UsageError, match="task 99 not in metaworld_mt10: valid 0..9"):
         SubprocessEnv("metaworld_mt10", 99, python=sys.executable)
     env = make_suite_env("metaworld_mt10", 0, sim_python=sys.executable, cameras=())
     try:
