@@ -335,7 +335,7 @@ def test_record_writes_guidance_targets_and_metadata_metaworld(tmp_path):
     import deva_bench
     from deva_bench.datasets.probe import wrap
 
-    env = wrap(deva_bench.make("metaworld_mt10", 5, cameras=("corner2",))   # drawer-close-v3)
+    env = wrap(deva_bench.make("metaworld_mt10", 5, cameras=("corner2",)))   # drawer-close-v3
     try:
         obs, _ = env.reset(seed=entry["key"]["seed"], options={"init_state": entry["key"]["episode"]})
         p = obs["guidance"]["camera"]["corner2"]
