@@ -56,7 +56,8 @@ def _exec_config(argv):
 
 
 def test_lazy_render_flag_reaches_the_exec_config_and_its_manifest_record(monkeypatch):
-    monkeypatch.delenv("DEVA_EGL_DEVICES", raising=False)
+    monkeypatch.setenv("DEVA_EGL_DEVICES", "")  # recorded, so what the flag sets is undone after the test
+    monkeypatch.delenv("DEVA_EGL_DEVICES")
     assert _exec_config([]).lazy_observations is False  # default: every step rendered
     cfg = _exec_config(["--lazy-render", "--workers", "2"])
     assert cfg.lazy_observations is True and cfg.to_dict()["lazy_observations"] is True
@@ -66,7 +67,8 @@ def test_lazy_render_flag_reaches_the_exec_config_and_its_manifest_record(monkey
 def test_egl_devices_flag_sets_the_variable_workers_read_and_refuses_bad_lists(monkeypatch):
     from deva_bench.runner.executors.worker_env import worker_env
 
-    monkeypatch.delenv("DEVA_EGL_DEVICES", raising=False)
+    monkeypatch.setenv("DEVA_EGL_DEVICES", "")  # recorded, so what the flag sets is undone after the test
+    monkeypatch.delenv("DEVA_EGL_DEVICES")
     _exec_config(["--egl-devices", "2, 5", "--workers", "3"])
     assert os.environ["DEVA_EGL_DEVICES"] == "2,5"
     assert [worker_env(s, 3, os.environ | {}, n_gpus=8, cores=16)["MUJOCO_EGL_DEVICE_ID"] for s in range(3)] == \
@@ -170,8 +172,8 @@ def test_bench_render_runs_end_to_end_with_tiny_settings(tmp_path):
     assert p.returncode == 0, p.stderr[-3000:]
     res = json.loads(out.read_text())
     assert list(res["variants"]) == ["a_raw", "c5", "pool1", "pool2"]
-    assert all(r["errors"] == 0 and r["episodes_per_s"] > 0 and r["ms_per_step"] > 0
-               for r in res["variants"].values())
+    assert all(r["errors"] == 0 and (r["episodes_per_s"] or 0) > 0 and (r["ms_per_step"] or 0) > 0
+               for r in res["variants"].values()), res["variants"]
     assert res["ratios"]["c5_over_a"] > 0 and res["ratios"]["pool2_over_pool1"] > 0
     assert res["rss"]["episodes"] == 2 and res["rss"]["first_mb"] > 500  # a LIBERO env lives in this process
     assert any(line.startswith("c5_over_a = ") for line in res["table"]) and '"table"' in p.stdout
