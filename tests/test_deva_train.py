@@ -23,10 +23,11 @@ def write_dataset(d, episodes=2, steps=10, size=64, depth=True, cams=CAMS, actio
     for e in range(episodes):
         imgs = {c: rng.integers(0, 256, (steps, size, size, 3), dtype=np.uint8) for c in cams}
         aff = {c: (rng.random((steps, size, size)) > 0.95).astype(np.float32) for c in cams} if targets else None
-        dep = {c: rng.uniform(0.5, 2.0, (steps, size, size)).astype(np.float32) for c in cams} \
+        dep = {c: rng.uniform(0.0, 1.0, (steps, size, size)).astype(np.float32) for c in cams} \
             if depth and targets else None
-        if dep:
-            dep[cams[0]][:, :4] = 0.0          # invalid depth rows
+        if dep:                                # relative depth (format 2): 0 near, 1 far, NaN invalid
+            dep[cams[0]][:, :4] = np.nan       # invalid depth rows
+            dep[cams[-1]][:, -4:] = 0.0        # the nearest pixels: valid
         acts = rng.uniform(-0.5, 1.0, (steps, action_dim))
         write_episode(d / f"ep{e:03d}.npz", imgs, acts, rng.normal(size=(steps, state_dim)),
                       "put the bowl on the plate", aff, dep)
@@ -44,6 +45,7 @@ def test_npz_format_read_back_and_dataset_samples(tmp_path):
     assert s.frames.shape == (3, 32, 64, 3) and s.actions.shape == (8, 7) and s.state.shape == (8,)
     assert s.affordance.shape == (3, 32, 64) and s.depth.shape == (3, 32, 64)
     assert np.all(s.depth_valid[:, :2, :32] == 0) and np.all(s.depth_valid[:, 2:] == 1)   # 4 rows of 64 -> 2 of 32
+    assert np.all(s.depth[:, -2:, 32:] == 0) and np.all(s.depth_valid[:, -2:, 32:] == 1)  # nearest (0) stays valid
     assert np.all(np.abs(s.actions) <= 1.0)
     # the two views sit side by side, resized by block mean
     raw = read_episode(d / "ep001.npz", CAMS)
@@ -103,7 +105,7 @@ def test_train_cli_two_stages_then_checkpoint_round_trip_is_bit_identical(tmp_pa
     m1, _, _ = load_checkpoint(ck1)
     m2, stats, _ = load_checkpoint(ck2)
     assert all(torch.equal(a, b) for a, b in zip(m1.depth.state_dict().values(), m2.depth.state_dict().values()))
-    assert stats["depth_scale"] > 1.5
+    assert "depth_scale" not in stats          # relative depth is the target as stored
     # save/load round trip: same seed, bit-identical actions
     ep = EpisodeInfo("libero_spatial", 0, "t", "put the bowl on the plate", seed=7, episode=0)
     rng = np.random.default_rng(3)
@@ -336,8 +338,8 @@ def test_yam_delta_mask_and_percentile_normalisation_from_the_cli(tmp_path):
     assert np.allclose(back[0], np.where(np.isin(np.arange(14), [6, 13]), 0.0, state))
 
 
-def test_float16_targets_as_recorded_give_a_finite_depth_scale_and_loss(tmp_path):
-    """`record` stores affordance/depth as float16; percentiles over them overflowed (NaN depth loss)."""
+def test_float16_targets_as_recorded_give_finite_targets_and_loss(tmp_path):
+    """`record` stores affordance/depth as float16; statistics over them overflowed (NaN depth loss)."""
     from deva_bench.datasets.npz import save_arrays
     from deva_bench.models.deva.train import train_stage
 
@@ -351,7 +353,8 @@ def test_float16_targets_as_recorded_give_a_finite_depth_scale_and_loss(tmp_path
             "affordance_corner2": rng.random((40, 32, 32)).astype(np.float16),
             "depth_corner2": rng.uniform(0.2, 1.0, (40, 32, 32)).astype(np.float16)})
     ds = EpisodeDataset(tmp_path / "d", ("corner2",), "single", (32, 32), 2, 4, 8)
-    assert np.isfinite(ds.depth_scale) and 0.9 < ds.depth_scale <= 1.0
+    ep = ds.episodes[0]
+    assert ep["depth"].dtype == np.float32 and np.isfinite(ep["depth"]).all() and ep["depth_valid"].all()
     out = train_stage(1, tmp_path / "d", out=tmp_path / "ck", overrides=["tokenizer.steps=1"], steps=2, batch=2)
     assert np.isfinite(json.loads((out / "config.json").read_text())["meta"]["stage1"]["last_loss"])
 
@@ -406,3 +409,85 @@ def test_goal_image_samples_the_clips_last_frame(tmp_path):
     assert np.array_equal(s.frames[0], f.frames[0])
     assert np.array_equal(s.frames[1], ds.episodes[0]["frames"][1 + cfg.clip_frames - 1])   # t + 8
     assert s.affordance.shape[0] == 2
+
+
+# -- relative-depth guidance targets (format deva-bench-npz/2) ---------------------------------------
+def write_v2_dataset(d, cams=("corner2",), layout="single", episodes=2, steps=12, size=64, depth=None):
+    """Episodes in the format `deva-bench record` writes (float16 maps, relative depth with exact
+    zeros = nearest and NaN = nothing seen), through the real writers, plus dataset.json's metadata."""
+    from deva_bench.datasets.npz import save_arrays, write_index
+
+    rng = np.random.default_rng(1)
+    for e in range(episodes):
+        arrays = {f"images_{c}": rng.integers(0, 256, (steps, size, size, 3), dtype=np.uint8) for c in cams}
+        arrays.update(actions=rng.uniform(-1, 1, (steps, 4)).astype(np.float32),
+                      state=rng.normal(size=(steps, 6)).astype(np.float32), instruction=np.array("close the drawer"))
+        for c in cams:
+            dep = rng.uniform(0.0, 1.0, (steps, size, size)) if depth is None else np.array(depth, dtype=np.float64)
+            if depth is None:
+                dep[:, :8, :8] = 0.0           # the nearest surface: relative depth exactly 0
+                dep[:, -8:, -8:] = np.nan      # nothing seen
+            arrays[f"affordance_{c}"] = rng.random((steps, size, size)).astype(np.float16)
+            arrays[f"depth_{c}"] = dep.astype(np.float16)
+        save_arrays(d / f"ep{e:03d}.npz", arrays)
+    meta = {"action_dim": 4, "state_dim": 6, "cameras": list(cams), "layout": layout, "resolution": [size, size]}
+    write_index(d, {"metadata": meta}, [])
+    return d
+
+
+def test_relative_depth_zero_is_valid_nan_is_invalid_and_tiling_is_tiled_targets(tmp_path):
+    from deva_bench.models.deva.targets import tiled_targets
+
+    d = write_v2_dataset(tmp_path / "d")
+    ds = EpisodeDataset(d, ("corner2",), "single", (32, 32), 2, 4, 8)
+    s = ds.sample(0)
+    assert s.depth.shape == s.depth_valid.shape == s.affordance.shape == (3, 32, 32)
+    assert np.all(s.depth_valid[:, :4, :4] == 1) and np.all(s.depth[:, :4, :4] == 0)      # nearest: valid
+    assert np.all(s.depth_valid[:, -4:, -4:] == 0)                                      # NaN: invalid
+    assert s.depth_valid.sum() == 3 * (32 * 32 - 16)
+    want = tiled_targets(read_episode(d / "ep001.npz", ("corner2",)), ("corner2",), "single", (32, 32))
+    for key in ("affordance", "depth", "depth_valid"):
+        assert np.array_equal(ds.episodes[1][key], want[key]), key
+    # two views side by side, the targets at the decoder's H/4 x W/4
+    two = write_v2_dataset(tmp_path / "two", cams=("agentview", "robot0_eye_in_hand"), layout="libero")
+    cams = ("agentview", "robot0_eye_in_hand")
+    ds = EpisodeDataset(two, cams, "libero", (32, 64), 2, 4, 8, target_size=(8, 16))
+    want = tiled_targets(read_episode(two / "ep000.npz", cams), cams, "libero", (32, 64), (8, 16))
+    assert ds.sample(0).depth.shape == (3, 8, 16) and ds.sample(0).frames.shape == (3, 32, 64, 3)
+    for key in ("affordance", "depth", "depth_valid"):
+        assert np.array_equal(ds.episodes[0][key], want[key]), key
+
+
+def test_metric_depth_is_a_one_line_error(tmp_path):
+    d = write_v2_dataset(tmp_path / "d", episodes=1, depth=np.full((12, 64, 64), 1.7))   # metres, format 1
+    with pytest.raises(UsageError, match=r"'depth_corner2' is not relative depth in \[0, 1\].*1\.7.*re-record"):
+        EpisodeDataset(d, ("corner2",), "single", (32, 32), 2, 4, 8)
+
+
+def test_frame_size_follows_the_metadata_layout_and_a_mismatch_is_a_one_line_error(tmp_path, capsys):
+    from deva_bench.models.deva.checkpoint import load_checkpoint
+
+    d = write_v2_dataset(tmp_path / "d")
+    args = ["train", "deva", "--stage", "1", "--data", str(d), "--steps", "1", "--batch", "1", "--set",
+            "tokenizer.steps=1"]
+    assert cli([*args, "--out", str(tmp_path / "ck")]) == 0
+    cfg = load_checkpoint(tmp_path / "ck")[0].cfg
+    assert (cfg.cameras, cfg.layout, cfg.image_size, cfg.action.action_dim) == (("corner2",), "single", (32, 32), 4)
+    doc = json.loads((d / "dataset.json").read_text())
+    doc["metadata"]["layout"] = "libero"
+    (d / "dataset.json").write_text(json.dumps(doc))
+    capsys.readouterr()
+    assert cli([*args, "--out", str(tmp_path / "ck2")]) == 2
+    err = capsys.readouterr().err
+    assert "metadata layout 'libero' tiles 2 view(s), the dataset has 1 camera(s) ['corner2']" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "ck2").exists()
+
+
+def test_a_train_step_on_relative_depth_learns_from_the_nearest_pixels(tmp_path):
+    from deva_bench.models.deva.train import train_stage
+
+    d = write_v2_dataset(tmp_path / "d")
+    out = train_stage(1, d, out=tmp_path / "ck", overrides=["tokenizer.steps=1"], steps=2, batch=2)
+    hist = _history(out)
+    assert [r["phase"] for r in hist] == ["tokenizer", "stage1", "stage1"]
+    assert all(np.isfinite(r["depth"]) and r["depth"] > 0 and np.isfinite(r["affordance"]) for r in hist[1:])

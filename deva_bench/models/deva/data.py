@@ -7,18 +7,20 @@ Keys of an episode file (T steps; see docs/deva.md):
 - ``state``            float32 (T, S)
 - ``instruction``      str (a 0-d unicode array)
 - optional ``affordance_<camera>`` float (T, H, W) in [0, 1] (contact heatmaps)
-- optional ``depth_<camera>``      float (T, H, W) in metres (<= 0 or non-finite = invalid)
+- optional ``depth_<camera>``      float (T, H, W) relative depth in [0, 1] (0 near, 1 far, NaN = invalid;
+  format ``deva-bench-npz/2``: metric depth of older datasets is a one-line error)
 
 This is the layout :mod:`deva_bench.datasets.npz` writes (``deva-bench record``, or
 ``write_episode`` from arrays); its extra keys (reward, success, sim_obs) are ignored here, as are
 ``dataset.json`` and ``*.tmp.npz`` files.
 
-:class:`EpisodeDataset` tiles the cameras into the config's frame and cuts training samples:
+:class:`EpisodeDataset` tiles the cameras into the config's frame (the guidance targets through
+:func:`deva_bench.models.deva.targets.tiled_targets`, validity from NaN) and cuts training samples:
 the frame at t plus ``future_frames`` frames every ``stride`` steps, the action chunk
 a[t : t + chunk] (padded with the last action; with ``delta_dims`` those dims relative to the
 state at t, the paper's YAM mask) and the state at t. Normalisation: ``norm`` ``minmax``
 (symmetric translation dims 0-2 for actions) or ``percentile`` (1st / 99th, actions and states).
-:func:`dataset_spec` reads what a directory holds (cameras, dims) for a fresh config.
+:func:`dataset_spec` reads what a directory holds (cameras, layout, dims) for a fresh config.
 """
 from __future__ import annotations
 
@@ -30,7 +32,8 @@ import numpy as np
 from deva_bench.datasets import npz
 from deva_bench.errors import UsageError
 from deva_bench.models.deva.normalize import Normalizer
-from deva_bench.models.deva.tiling import tile
+from deva_bench.models.deva.targets import tiled_targets
+from deva_bench.models.deva.tiling import LAYOUTS, tile
 
 REQUIRED = ("actions", "state", "instruction")
 
@@ -51,7 +54,22 @@ def read_episode(path: Path, cameras: tuple[str, ...]) -> dict:
     for k, v in data.items():
         if k != "instruction" and len(v) != t:
             raise UsageError(f"{path}: {k!r} has {len(v)} steps, actions has {t}")
+    for c in cameras:
+        _check_relative_depth(path, f"depth_{c}", data.get(f"depth_{c}"))
     return data
+
+
+def _check_relative_depth(path: Path, key: str, depth: np.ndarray | None) -> None:
+    """UsageError unless ``depth`` (if any) is relative depth: finite values in [0, 1], NaN invalid."""
+    if depth is None or depth.size == 0:
+        return
+    d = np.asarray(depth, dtype=np.float32)
+    finite = d[np.isfinite(d)]
+    if np.isinf(d).any() or (finite.size and (finite.min() < 0.0 or finite.max() > 1.0 + 1e-3)):
+        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (np.nan, np.nan)
+        raise UsageError(f"{path}: {key!r} is not relative depth in [0, 1] (NaN = invalid; it holds "
+                         f"{lo:.3g}..{hi:.3g}{', inf' if np.isinf(d).any() else ''}): format {npz.FORMAT} "
+                         "wants near 0, far 1; re-record the dataset with deva-bench record")
 
 
 @dataclass
@@ -60,17 +78,19 @@ class Sample:
     actions: np.ndarray         # (chunk, A) normalised
     state: np.ndarray           # (S,) normalised
     instruction: str
-    affordance: np.ndarray | None   # (1+F, H, W) in [0, 1]
-    depth: np.ndarray | None        # (1+F, H, W) in [0, 1] (divided by depth_scale)
-    depth_valid: np.ndarray | None
+    affordance: np.ndarray | None   # (1+F, h, w) in [0, 1]
+    depth: np.ndarray | None        # (1+F, h, w) relative depth in [0, 1] (0 where invalid)
+    depth_valid: np.ndarray | None  # (1+F, h, w) 1 where the target depth is defined (from NaN)
 
 
 class EpisodeDataset:
-    """All episodes of a directory (``*.npz``), tiled and indexed by (episode, t)."""
+    """All episodes of a directory (``*.npz``), tiled and indexed by (episode, t). Frames are
+    tiled to ``size``; the guidance targets to ``target_size`` (default ``size``: what the
+    decoders output) by :func:`~deva_bench.models.deva.targets.tiled_targets`."""
 
     def __init__(self, directory: Path, cameras: tuple[str, ...], layout: str, size: tuple[int, int],
                  future_frames: int, stride: int, chunk: int, norm: str = "minmax",
-                 delta_dims: list[int] | tuple[int, ...] = ()):
+                 delta_dims: list[int] | tuple[int, ...] = (), target_size: tuple[int, int] | None = None):
         files = sorted(f for f in Path(directory).glob("*.npz") if not f.name.endswith(".tmp.npz"))
         if not files:
             raise UsageError(f"no episodes (*.npz) in {directory}; see docs/deva.md for the format")
@@ -81,11 +101,8 @@ class EpisodeDataset:
             if len(ep["actions"]) == 0:
                 continue
             tiled = {"frames": np.stack([tile([ep[f"images_{c}"][i] for c in cameras], layout, size)
-                                         for i in range(len(ep["actions"]))])}
-            for prefix in ("affordance", "depth"):
-                if all(f"{prefix}_{c}" in ep for c in cameras):
-                    tiled[prefix] = np.stack([tile([ep[f"{prefix}_{c}"][i].astype(np.float32) for c in cameras],
-                                                   layout, size) for i in range(len(ep["actions"]))])
+                                         for i in range(len(ep["actions"]))]),
+                     **tiled_targets(ep, cameras, layout, size, target_size or size)}
             tiled.update(actions=ep["actions"], state=ep["state"], instruction=ep["instruction"])
             self.episodes.append(tiled)
         if not self.episodes:
@@ -96,11 +113,6 @@ class EpisodeDataset:
         self.files = [f for f in files]
         self.action_norm = Normalizer.fit(np.concatenate([self._chunk_rows(ep) for ep in self.episodes]), mode=norm)
         self.state_norm = Normalizer.fit(np.concatenate([ep["state"] for ep in self.episodes]), mode=norm, symmetric=())
-        self.depth_scale = 1.0
-        if self.has_depth:
-            d = np.concatenate([ep["depth"].ravel() for ep in self.episodes])
-            d = d[np.isfinite(d) & (d > 0)]
-            self.depth_scale = float(np.percentile(d, 99)) if d.size else 1.0
 
     def _chunk_rows(self, ep) -> np.ndarray:
         """Every action the samples of ``ep`` hold (relative on the delta dims), as rows to fit on."""
@@ -126,8 +138,7 @@ class EpisodeDataset:
 
     def stats(self) -> dict:
         """What inference needs to undo the normalisation (stored in the checkpoint)."""
-        return {"action_norm": self.action_norm.to_dict(), "state_norm": self.state_norm.to_dict(),
-                "depth_scale": self.depth_scale}
+        return {"action_norm": self.action_norm.to_dict(), "state_norm": self.state_norm.to_dict()}
 
     def sample(self, i: int) -> Sample:
         e, t = self.index[i]
@@ -137,12 +148,9 @@ class EpisodeDataset:
         acts = ep["actions"][[min(t + k, n - 1) for k in range(self.chunk)]].astype(np.float64)
         if self.delta_dims:
             acts[:, self.delta_dims] -= ep["state"][t][self.delta_dims]
-        aff = ep["affordance"][times].clip(0, 1) if self.has_affordance else None
-        depth = valid = None
-        if self.has_depth:
-            raw = ep["depth"][times]
-            valid = (np.isfinite(raw) & (raw > 0)).astype(np.float32)
-            depth = np.where(valid > 0, np.nan_to_num(raw) / self.depth_scale, 0.0).clip(0, 1).astype(np.float32)
+        aff = ep["affordance"][times] if self.has_affordance else None
+        depth = ep["depth"][times] if self.has_depth else None
+        valid = ep["depth_valid"][times] if self.has_depth else None
         return Sample(frames=ep["frames"][times], actions=self.action_norm.normalize(acts),
                       state=self.state_norm.normalize(ep["state"][t]), instruction=ep["instruction"],
                       affordance=aff, depth=depth, depth_valid=valid)
@@ -150,10 +158,12 @@ class EpisodeDataset:
 
 def dataset_spec(directory: Path) -> dict:
     """What the episodes in ``directory`` hold: ``cameras``, ``action_dim``, ``state_dim`` and
-    ``layout`` (or None). From ``dataset.json``'s ``metadata`` when ``deva-bench record`` wrote one
-    (checked against the arrays; suites that disagree on a field are a one-line error), else from
-    the arrays (cameras: the sorted ``images_*`` keys, or ``dataset.json``'s camera order)."""
-    import json
+    ``layout`` (or None). From the dataset's metadata
+    (:func:`deva_bench.datasets.metadata.read_metadata`) when ``deva-bench record`` wrote one,
+    checked against the arrays (suites that disagree on a field, dims that differ, or a layout
+    that does not tile the cameras are a one-line error); else from the arrays (cameras: the sorted
+    ``images_*`` keys)."""
+    from deva_bench.datasets.metadata import read_metadata
 
     directory = Path(directory)
     files = sorted(f for f in directory.glob("*.npz") if not f.name.endswith(".tmp.npz"))
@@ -169,33 +179,30 @@ def dataset_spec(directory: Path) -> dict:
     if missing:
         raise UsageError(f"{files[0]}: no 2-D {missing[0]!r} array (T, dim)")
     have = sorted(k[len("images_"):] for k in keys if k.startswith("images_"))
-    spec = {"cameras": have, "action_dim": int(dims["actions"]), "state_dim": int(dims["state"]), "layout": None}
-    index = directory / "dataset.json"
-    doc = {}
-    if index.is_file():
-        try:
-            doc = json.loads(index.read_text())
-        except (OSError, ValueError) as e:
-            raise UsageError(f"{index}: not a readable dataset index ({e})") from None
-    meta = doc.get("metadata") if isinstance(doc, dict) else None
-    if isinstance(meta, dict):
-        for key in ("cameras", "layout", "action_dim", "state_dim"):
-            if key in meta and meta[key] is None and meta.get("per_suite"):
-                per = {s: m.get(key) for s, m in meta["per_suite"].items()}
-                raise UsageError(f"{index}: the suites disagree on {key} ({per}); train on one suite's episodes")
-        for key in ("action_dim", "state_dim"):
-            if meta.get(key) is not None and meta[key] != spec[key]:
-                raise UsageError(f"{index}: metadata says {key} {meta[key]}, {files[0].name} has {spec[key]}")
-        if meta.get("cameras") and sorted(meta["cameras"]) == have:
-            spec["cameras"] = list(meta["cameras"])
-        spec["layout"] = meta.get("layout")
-    elif isinstance(doc, dict):      # an index without metadata: its per-suite camera lists give the order
-        listed = doc.get("cameras") or {}
-        orders = {tuple(v) for v in (listed.values() if isinstance(listed, dict) else [listed]) if v}
-        if len(orders) == 1 and sorted(next(iter(orders))) == have:
-            spec["cameras"] = list(next(iter(orders)))
-        if isinstance(doc.get("layout"), str):
-            spec["layout"] = doc["layout"]
-    if not spec["cameras"]:
+    if not have:
         raise UsageError(f"{files[0]}: no images_<camera> arrays (record with a suite that renders cameras)")
+    spec = {"cameras": have, "action_dim": int(dims["actions"]), "state_dim": int(dims["state"]), "layout": None}
+    meta = read_metadata(directory)
+    if meta is None:
+        return spec
+    index = directory / "dataset.json"
+    for key in ("cameras", "layout", "action_dim", "state_dim"):
+        if key in meta and meta[key] is None and meta.get("per_suite"):
+            per = {s: m.get(key) for s, m in meta["per_suite"].items()}
+            raise UsageError(f"{index}: the suites disagree on {key} ({per}); train on one suite's episodes")
+    for key in ("action_dim", "state_dim"):
+        if meta.get(key) is not None and meta[key] != spec[key]:
+            raise UsageError(f"{index}: metadata says {key} {meta[key]}, {files[0].name} has {spec[key]}")
+    if meta.get("cameras"):
+        if not set(meta["cameras"]) <= set(have):
+            raise UsageError(f"{index}: metadata says cameras {list(meta['cameras'])}, {files[0].name} has "
+                             f"images of {have}")
+        spec["cameras"] = list(meta["cameras"])
+    layout = meta.get("layout")
+    if layout is not None:
+        if layout not in LAYOUTS or LAYOUTS[layout][2] != len(spec["cameras"]):
+            views = LAYOUTS[layout][2] if layout in LAYOUTS else "an unknown number of"
+            raise UsageError(f"{index}: metadata layout {layout!r} tiles {views} view(s), the dataset has "
+                             f"{len(spec['cameras'])} camera(s) {spec['cameras']}")
+        spec["layout"] = layout
     return spec
