@@ -1,8 +1,28 @@
 """Frozen records shared by the schedule, the store, resume, shards, merge and compare."""
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
+
+
+def plain(x: Any, digits: int | None = None) -> Any:
+    """``x`` as plain JSON-able Python, the one converter every record uses: numpy (or torch)
+    scalars/arrays -> numbers/lists, tuples/sets -> lists, dict keys -> str, non-finite floats ->
+    None, anything else unknown -> its ``repr``; floats rounded to ``digits`` if given."""
+    if isinstance(x, dict):
+        return {str(k): plain(v, digits) for k, v in x.items()}
+    if isinstance(x, (list, tuple, set, frozenset)):
+        return [plain(v, digits) for v in x]
+    if hasattr(x, "dtype") and hasattr(x, "tolist"):  # numpy scalar or array
+        return plain(x.tolist(), digits)
+    if isinstance(x, float):
+        if not math.isfinite(x):
+            return None
+        return round(x, digits) if digits is not None else x
+    if x is None or isinstance(x, (bool, int, str)):
+        return x
+    return repr(x)
 
 
 @dataclass(frozen=True, order=True)

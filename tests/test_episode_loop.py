@@ -203,7 +203,7 @@ def test_numpy_info_is_plain_and_a_nan_score_is_that_episodes_error(tmp_path, mo
 
 
 def test_plain_converts_numpy_and_non_finite():
-    from deva_bench.runner.episode import plain
+    from deva_bench.types import plain
 
     out = plain({1: np.float32(2.5), "a": (np.int8(1), float("inf")), "b": np.array([[1, 2]]), "c": object})
     assert out == {"1": 2.5, "a": [1, None], "b": [[1, 2]], "c": str(object)}

@@ -8,6 +8,7 @@ import numpy as np
 
 from deva_bench.perturb.draw import rng_for
 from deva_bench.perturb.variants import parse_variant
+from deva_bench.types import plain
 
 
 def episode_level(options: dict[str, Any] | None, axis: str) -> tuple[dict[str, Any], int] | None:
@@ -22,7 +23,7 @@ def episode_level(options: dict[str, Any] | None, axis: str) -> tuple[dict[str, 
 def record(info: dict[str, Any], axis: str | None, level: int, params: dict[str, Any] | None) -> None:
     """``info["episode_extra"]["perturbation"] = {"axis", "level", "params"}`` (None for the control)."""
     extra = dict(info.get("episode_extra") or {})
-    extra["perturbation"] = None if axis is None else {"axis": axis, "level": int(level), "params": _plain(params)}
+    extra["perturbation"] = None if axis is None else {"axis": axis, "level": int(level), "params": plain(params, digits=6)}
     info["episode_extra"] = extra
 
 
@@ -56,20 +57,3 @@ class SceneWrapper(gym.Wrapper):
 
     def perturb(self, scene, rng: np.random.Generator, level: int) -> dict[str, Any]:
         raise NotImplementedError
-
-
-def _plain(x: Any) -> Any:
-    """JSON-ready copy: numpy scalars/arrays → Python numbers/lists, floats rounded to 6 digits."""
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _plain(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return round(float(x), 6)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x

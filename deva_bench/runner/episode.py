@@ -18,7 +18,8 @@ from typing import Any, Protocol
 from deva_bench.envs.keys import EPISODE_EXTRA, EPISODE_METRICS, SCORE, STAGE, SUCCESS
 from deva_bench.policy.base import EpisodeInfo
 from deva_bench.protocol import SuiteProtocol
-from deva_bench.types import EpisodeKey, EpisodeResult
+from deva_bench.record import record_every
+from deva_bench.types import EpisodeKey, EpisodeResult, plain
 
 
 class StepRecorder(Protocol):
@@ -54,22 +55,6 @@ def with_policy_extras(info: dict, policy: Any, slot: int) -> dict:
     get = getattr(policy, "last_extras", None)
     extras = get(slot) if get is not None else None
     return {**info, "policy_extras": extras} if extras else info
-
-
-def plain(x: Any) -> Any:
-    """``x`` as plain JSON-able Python: numpy (or torch) scalars/arrays -> numbers/lists, tuples ->
-    lists, dict keys -> str, non-finite floats -> None, anything else unknown -> ``str``."""
-    if isinstance(x, dict):
-        return {str(k): plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [plain(v) for v in x]
-    if hasattr(x, "dtype") and hasattr(x, "tolist"):  # numpy scalar or array
-        return plain(x.tolist())
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if x is None or isinstance(x, (bool, int, str)):
-        return x
-    return str(x)
 
 
 def _finite_score(value: Any) -> float:
@@ -111,7 +96,7 @@ class Episode:
         """One step's reply (``obs`` None: sent as unread, see driver); True when the episode is over
         (ended, capped, or its info unusable)."""
         self.steps += 1
-        if self.recorder is not None and self.record_error is None:
+        if self.record_error is None and self.records_step(self.steps):
             self._record("log_step", self.steps, obs, action, float(reward), with_policy_extras(info, policy, self.slot))
         self.success = bool(info.get(SUCCESS, terminated))
         if info.get(SCORE) is not None:
@@ -125,6 +110,11 @@ class Episode:
         if info.get(STAGE) is not None:  # rubric-scored envs (yam): most advanced stage so far
             self.extra["stage"] = str(info[STAGE])
         return bool(terminated or truncated)
+
+    def records_step(self, t: int) -> bool:
+        """Does the recorder read step ``t``'s observation? (``--record-every n``: steps 0, n, 2n, ...;
+        step 0 is the reset's.) The driver asks before sending the step (lazy rendering)."""
+        return self.recorder is not None and t % record_every(self.recorder) == 0
 
     def finish(self, error: str | None = None, retried_after: str | None = None) -> EpisodeResult:
         """The record of this episode (``error``: why it could not be evaluated); ends the recording."""

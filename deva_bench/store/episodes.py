@@ -9,13 +9,12 @@ never hides the records after it and is never deleted.
 from __future__ import annotations
 
 import json
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from deva_bench.types import EpisodeResult
+from deva_bench.types import EpisodeResult, plain
 
 EPISODES_FILE = "episodes.jsonl"
 TORN_FILE = "episodes.torn"  # torn last lines moved aside by the writer (never read back)
@@ -95,21 +94,6 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"{type(o).__name__} is not JSON serializable")
 
 
-def _storable(v: Any) -> Any:
-    """``v`` with non-finite floats as None and anything JSON cannot hold as its repr."""
-    if hasattr(v, "tolist"):
-        v = v.tolist()
-    if isinstance(v, dict):
-        return {str(k): _storable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple, set, frozenset)):
-        return [_storable(x) for x in v]
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if v is None or isinstance(v, (str, int, bool)):
-        return v
-    return repr(v)
-
-
 def _dumps(d: dict) -> str:
     return json.dumps(d, sort_keys=True, allow_nan=False, default=_json_default)
 
@@ -121,7 +105,7 @@ def encode_result(result: EpisodeResult) -> bytes:
         return (_dumps(result.to_json_dict()) + "\n").encode()
     except (TypeError, ValueError, OverflowError) as e:
         problem = f"result not storable as JSON ({type(e).__name__}: {e})"
-        d = _storable({**result.key.to_dict(), "key": result.key.id, "steps": result.steps,
+        d = plain({**result.key.to_dict(), "key": result.key.id, "steps": result.steps,
                        "wall_time_s": result.wall_time_s, "init_state": result.init_state,
                        "score": result.score, "extra": result.extra})
         d.update(success=False, error=f"{result.error}; {problem}" if result.error else problem)
