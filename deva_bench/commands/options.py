@@ -2,9 +2,11 @@
 
 Execution flags (--backend, --workers, --address, --episode-timeout, --retry-crashed, --fast-render,
 --lazy-render, --egl-devices) give an :class:`~deva_bench.runner.executors.base.ExecConfig`; recording flags (--record,
---max-videos, --record-raw, --record-cameras) give a recorder factory for ``run_evaluation``.
+--max-videos, --record-raw, --record-cameras, --record-every) give a recorder factory for ``run_evaluation``.
 """
 from __future__ import annotations
+
+import argparse
 
 
 def add_execution_arguments(p) -> None:
@@ -23,9 +25,10 @@ def add_execution_arguments(p) -> None:
                    help="pool/ray: rerun once an episode whose worker crashed or timed out")
     g.add_argument("--fast-render", action="store_true",
                    help="no shadows/reflections/multisampling: faster, changes images (recorded in the manifest)")
-    g.add_argument("--lazy-render", action="store_true",
+    g.add_argument("--lazy-render", action=argparse.BooleanOptionalAction, default=True,
                    help="render cameras only for the steps whose observation is read (policy query, recorder): "
-                        "same outcomes, ~3x faster LIBERO with chunked policies (recorded in the manifest)")
+                        "bit-identical outcomes, ~3x faster LIBERO with chunked policies; on by default, "
+                        "--no-lazy-render renders every step (recorded in the manifest)")
     g.add_argument("--egl-devices", default=None, metavar="0,1",
                    help="pool/ray on a GPU node: EGL devices to spread the workers' renderers over, round-robin "
                         "(default: $DEVA_EGL_DEVICES, else every GPU)")
@@ -46,7 +49,7 @@ def exec_config_from_args(args):
     return ExecConfig(backend=backend, workers=workers, address=getattr(args, "address", None),
                       episode_timeout=getattr(args, "episode_timeout", None),
                       retry_crashed=bool(getattr(args, "retry_crashed", False)),
-                      lazy_observations=bool(getattr(args, "lazy_render", False)))
+                      lazy_observations=bool(getattr(args, "lazy_render", True)))
 
 
 def set_egl_devices(text: str | None) -> None:
@@ -75,6 +78,9 @@ def add_record_arguments(p) -> None:
                    help=f"with --record video: at most K videos per task (default {RecordOptions.max_videos})")
     p.add_argument("--record-raw", action="store_true", help="with --record rerun: raw images instead of JPEG")
     p.add_argument("--record-cameras", default=None, metavar="A,B", help="cameras to record (default: all)")
+    p.add_argument("--record-every", type=int, default=RecordOptions.every, metavar="N",
+                   help="log the observations of steps 0, N, 2N, ... only (lazy rendering skips the others; "
+                        "recorded in the manifest)")
 
 
 def recorder_factory_from_args(args):
@@ -86,7 +92,7 @@ def recorder_factory_from_args(args):
         return None
     parse_kinds(kind)  # bad names fail before anything runs
     cams = tuple(c.strip() for c in (args.record_cameras or "").split(",") if c.strip())
-    opts = {"max_videos": args.max_videos, "cameras": cams}
+    opts = {"max_videos": args.max_videos, "cameras": cams, "every": getattr(args, "record_every", 1)}
     if args.record_raw:
         opts["jpeg_quality"] = None
     return make_recorder_factory(kind, opts)

@@ -21,12 +21,14 @@ KINDS = ("rerun", "video")
 @dataclass(frozen=True)
 class RecordOptions:
     """How to record. ``jpeg_quality`` None stores raw images (rerun); ``max_videos`` caps the
-    videos per task (None: every episode); ``cameras`` empty means every camera."""
+    videos per task (None: every episode); ``cameras`` empty means every camera; ``every``: log the
+    observations of steps 0, n, 2n, ... only (``--record-every``), so lazy rendering skips the rest."""
 
     jpeg_quality: int | None = 75
     max_videos: int | None = 3
     fps: int = 20
     cameras: tuple[str, ...] = ()
+    every: int = 1
 
     @classmethod
     def from_any(cls, options: "RecordOptions | Mapping[str, Any] | None") -> "RecordOptions":
@@ -44,6 +46,8 @@ class RecordOptions:
         out = cls(**opts)
         if out.jpeg_quality is not None and not 1 <= int(out.jpeg_quality) <= 100:
             raise UsageError(f"jpeg quality must be in 1..100, got {out.jpeg_quality}")
+        if isinstance(out.every, bool) or not isinstance(out.every, int) or out.every < 1:
+            raise UsageError(f"--record-every must be an integer >= 1, got {out.every!r}")
         if out.max_videos is not None and int(out.max_videos) < 1:
             raise UsageError(f"--max-videos must be >= 1, got {out.max_videos}")
         return out
@@ -84,11 +88,17 @@ def make_recorder_factory(kind: str, options: RecordOptions | Mapping[str, Any] 
     return factory
 
 
+def record_every(recorder: Any) -> int:
+    """The steps a recorder reads: those with ``t % n == 0`` (its ``record_every``; default 1, every step)."""
+    return int(getattr(recorder, "record_every", 1) or 1)
+
+
 class Recorders:
     """Several recorders fed the same calls, in order."""
 
     def __init__(self, recorders: list[Any]):
         self.recorders = recorders
+        self.record_every = min(record_every(r) for r in recorders)
 
     def spawn(self) -> "Recorders":
         """Siblings of each recorder, for another runner slot."""
@@ -111,4 +121,4 @@ class Recorders:
             r.close()
 
 
-__all__ = ["KINDS", "RecordOptions", "Recorders", "make_recorder_factory", "parse_kinds"]
+__all__ = ["KINDS", "RecordOptions", "Recorders", "make_recorder_factory", "parse_kinds", "record_every"]

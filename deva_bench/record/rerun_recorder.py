@@ -57,6 +57,7 @@ class RerunRecorder:
         self._rr = rr
         self.run_dir = Path(run_dir)
         self.options = options or RecordOptions()
+        self.record_every = self.options.every  # the runner logs steps 0, n, 2n, ... only
         self._rec = None
         self._key: EpisodeKey | None = None
         self._cameras: list[str] = []

@@ -81,6 +81,7 @@ class VideoRecorder:
     def __init__(self, run_dir: Path, options: RecordOptions | None = None):
         self.run_dir = Path(run_dir)
         self.options = options or RecordOptions()
+        self.record_every = self.options.every  # the runner logs steps 0, n, 2n, ... only
         self.dir = self.run_dir / VIDEOS
         self._existing = [p.name for p in self.dir.glob("*.mp4")
                           if p.stem.rsplit("__", 1)[-1] in OUTCOMES] if self.dir.exists() else []

@@ -22,6 +22,7 @@ from deva_bench.paths import runs_dir
 from deva_bench.policy.chunking import ChunkExecutor
 from deva_bench.policy.registry import make_policy
 from deva_bench.protocol import SuiteProtocol, resolve_suites
+from deva_bench.record import record_every
 from deva_bench.runner.executors import ExecConfig, Job, Sink, open_backend
 from deva_bench.runner.schedule import Selection, episode_keys, parse_tasks, shard
 from deva_bench.runner.specs import check_policy_against_suite
@@ -334,6 +335,7 @@ def _run_plan(plan: Plan, manifest: Manifest | None, run_dir: Path, run_id, exe:
     else:
         manifest.resumed.append(_dt.datetime.now().isoformat(timespec="seconds"))
     manifest.execution = execution_record(plan, exe, env_kwargs)
+    manifest.execution["record_every"] = record_every(job.recorder) if job.recorder is not None else None
     manifest.status = "running"
     write_manifest(run_dir, manifest)
     try:

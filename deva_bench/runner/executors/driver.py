@@ -244,7 +244,8 @@ class _Driver:
 
     def observation_needed(self, slot: int) -> bool:
         """Will anyone read the observation of the step about to be sent (issue 14's seam)?"""
-        return not self.cfg.lazy_observations or bool(self.recorders) or self.ex.needs_query(slot)
+        ep = self.active[slot]
+        return not self.cfg.lazy_observations or ep.records_step(ep.steps + 1) or self.ex.needs_query(slot)
 
     # -- waiting -----------------------------------------------------------------------------------
     def deadline(self, ep: Episode) -> float | None:

@@ -1,0 +1,185 @@
+"""Issue 14's fidelity set, run through the product (``run_evaluation``, in-process and pool): with a
+seeded random chunked policy, lazy rendering gives the policy bit-identical observations (images and
+state), and per-step observations (from a recorder), rewards, success and step counts equal the
+every-step-render path. Also ``--record-every N``: the recorder reads steps 0, N, 2N, ... only.
+
+One every-step baseline (with a recorder logging every step) per execute value is shared by the
+lazy runs compared with it; LIBERO runs are 60 steps of libero_spatial task 0."""
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+
+from deva_bench.policy.base import Policy, PolicySpec
+from deva_bench.runner.executors import ExecConfig
+from deva_bench.runner.run import RunConfig, run_evaluation
+from deva_bench.store import read_manifest
+
+LIBERO = dict(suite="libero_spatial", tasks="0", rollouts=1, seeds=(0,), max_steps=60)
+
+
+def obs_hash(obs) -> str:
+    """sha256 over every array (dtype, shape, bytes) and value of an observation, keys sorted."""
+    h = hashlib.sha256()
+
+    def feed(x):
+        if isinstance(x, dict):
+            for k in sorted(x):
+                h.update(f"<{k}>".encode())
+                feed(x[k])
+        elif isinstance(x, np.ndarray):
+            h.update(f"{x.dtype}{x.shape}".encode())
+            h.update(np.ascontiguousarray(x).tobytes())
+        else:
+            h.update(repr(x).encode())
+
+    feed(obs)
+    return h.hexdigest()
+
+
+class HashingChunkedPolicy(Policy):
+    """Seeded random chunks of 8 actions; logs a hash of every observation it reads (``READS``,
+    per episode id). It must see images and a state each time."""
+
+    READS: dict[int, list[str]] = {}
+
+    def __init__(self, action_dim: int = 4):
+        self.spec = PolicySpec(action_dim=int(action_dim), chunk_length=8)
+        self.rngs: dict[int, np.random.Generator] = {}
+        self.episodes: dict[int, int] = {}
+
+    def reset(self, slot, episode):
+        self.rngs[slot] = np.random.default_rng([episode.seed, episode.episode])
+        self.episodes[slot] = episode.episode
+
+    def act(self, slots, observations):
+        for s, o in zip(slots, observations):
+            assert o.get("state") is not None and o.get("images"), "policy got an unrendered observation"
+            self.READS.setdefault(self.episodes[s], []).append(obs_hash(o))
+        return [self.rngs[s].uniform(-1, 1, (8, self.spec.action_dim)).astype(np.float32) for s in slots]
+
+
+class HashRecorder:
+    """A StepRecorder logging ``(t, observation hash, reward)`` per step it reads (``record_every``)."""
+
+    def __init__(self, every: int = 1):
+        self.record_every = every
+        self.log: dict[int, list[tuple]] = {}
+        self._ep = None
+
+    def spawn(self):
+        return self
+
+    def start_episode(self, key, info, first_obs):
+        self._ep = key.episode
+        self.log[self._ep] = [(0, obs_hash(first_obs), 0.0)]
+
+    def log_step(self, t, obs, action, reward, info):
+        assert obs is not None and obs.get("images"), f"recorder got an unread observation at step {t}"
+        self.log[self._ep].append((t, obs_hash(obs), float(reward)))
+
+    def end_episode(self, result):
+        pass
+
+
+def records(run_dir) -> dict[str, dict]:
+    out = {}
+    for line in (run_dir / "episodes.jsonl").read_text().splitlines():
+        d = json.loads(line)
+        d.pop("wall_time_s")
+        out[d["key"]] = d
+    return out
+
+
+@pytest.fixture
+def policy_dir(tmp_path, monkeypatch):
+    def make(execute: int):
+        pol = tmp_path / f"policies{execute}"
+        pol.mkdir(exist_ok=True)
+        (pol / "hashing.yaml").write_text('name: hashing\nadapter: "test_lazy_fidelity:HashingChunkedPolicy"\n'
+                                          f"takes_action_dim: true\nchunk:\n  execute: {execute}\n")
+        monkeypatch.setenv("DEVA_POLICIES_DIR", str(pol))
+    return make
+
+
+def evaluate(base: dict, out, lazy: bool, backend: str = "inprocess", recorder=None):
+    """One run; returns (records, the policy's reads, the recorder's log, run dir)."""
+    HashingChunkedPolicy.READS = {}
+    cfg = RunConfig(**{**base, "policy": "hashing"})
+    run = run_evaluation(cfg, out=out, progress=False,
+                         recorder_factory=(lambda _d: recorder) if recorder is not None else None,
+                         execution=ExecConfig(backend=backend, workers=1, lazy_observations=lazy))
+    return records(run), dict(HashingChunkedPolicy.READS), recorder.log if recorder else None, run
+
+
+def check_against(baseline, lazy_run, execute: int, every: int | None):
+    """``lazy_run`` equals ``baseline`` (every step rendered, every step recorded): same records and
+    policy reads (one per chunk); the lazy recorder (if any) got steps 0, every, 2*every, ...
+    with the baseline's observations and rewards."""
+    (ref, ref_reads, ref_log, _), (got, reads, log, _) = baseline, lazy_run
+    assert got == ref and all(r["error"] is None for r in got.values())
+    assert reads == ref_reads
+    for ep, steps in ref_log.items():
+        n = len(steps) - 1  # steps of the episode
+        assert n in {r["steps"] for r in ref.values()}
+        assert len(reads[ep]) == -(-n // execute)  # one read per chunk
+        if every is not None:
+            assert [t for t, *_ in log[ep]] == list(range(0, n + 1, every))
+            assert log[ep] == steps[::every]
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("execute,every", [(5, 2), (8, 3)])
+def test_libero_lazy_rendering_is_bit_identical(execute, every, policy_dir, tmp_path, monkeypatch):
+    """libero_spatial task 0, 60 steps: one every-step baseline (recorder on every step); lazy runs
+    in-process without a recorder and through the pool with ``record_every`` (and the swap at
+    execute 8: pool without, in-process with), all bit-identical to it."""
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    policy_dir(execute)
+    base = evaluate(LIBERO, tmp_path / "eager", lazy=False, recorder=HashRecorder())
+    assert next(iter(base[0].values()))["steps"] == 60
+    plain_backend, rec_backend = ("inprocess", "pool") if execute == 5 else ("pool", "inprocess")
+    check_against(base, evaluate(LIBERO, tmp_path / "lazy", lazy=True, backend=plain_backend), execute, None)
+    rec = evaluate(LIBERO, tmp_path / "lazy-rec", lazy=True, backend=rec_backend, recorder=HashRecorder(every))
+    check_against(base, rec, execute, every)
+    execution = read_manifest(rec[3]).execution
+    assert execution["lazy_observations"] is True and execution["record_every"] == every
+    assert read_manifest(base[3]).execution["lazy_observations"] is False
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("base", [
+    dict(suite="yam", tasks="0", rollouts=1, seeds=(0,), max_steps=12),
+    dict(suite="metaworld_mt50", tasks="43", rollouts=2, seeds=(0,), max_steps=12),
+], ids=["yam", "metaworld"])
+def test_other_rendered_suites_lazy_rendering_is_bit_identical(base, policy_dir, tmp_path, monkeypatch):
+    """yam (3 cameras) and rendered Meta-World at execute 5: lazy in-process with ``record_every`` 4
+    equals the every-step run."""
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    policy_dir(5)
+    ref = evaluate(base, tmp_path / "eager", lazy=False, recorder=HashRecorder())
+    check_against(ref, evaluate(base, tmp_path / "lazy", lazy=True, recorder=HashRecorder(4)), 5, 4)
+
+
+def test_record_every_flag_reaches_the_recorder_and_is_checked(tmp_path):
+    """``run --record rerun --record-every 3``: the recorder reads every 3rd step; lazy rendering is
+    the default and ``--no-lazy-render`` turns it off; a bad N is a one-line usage error."""
+    pytest.importorskip("rerun")
+    from deva_bench.cli import build_parser
+    from deva_bench.commands.options import exec_config_from_args, recorder_factory_from_args
+    from deva_bench.errors import UsageError
+
+    parser = build_parser()
+    args = parser.parse_args(["run", "libero_spatial", "--policy", "random", "--record", "rerun",
+                              "--record-every", "3"])
+    assert recorder_factory_from_args(args)(tmp_path).record_every == 3
+    assert exec_config_from_args(args).lazy_observations is True
+    off = parser.parse_args(["run", "libero_spatial", "--policy", "random", "--no-lazy-render"])
+    assert exec_config_from_args(off).lazy_observations is False
+    bad = parser.parse_args(["run", "libero_spatial", "--policy", "random", "--record", "video",
+                             "--record-every", "0"])
+    with pytest.raises(UsageError, match="--record-every"):
+        recorder_factory_from_args(bad)
