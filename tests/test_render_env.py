@@ -58,7 +58,8 @@ def _exec_config(argv):
 def test_lazy_render_flag_reaches_the_exec_config_and_its_manifest_record(monkeypatch):
     monkeypatch.setenv("DEVA_EGL_DEVICES", "")  # recorded, so what the flag sets is undone after the test
     monkeypatch.delenv("DEVA_EGL_DEVICES")
-    assert _exec_config([]).lazy_observations is False  # default: every step rendered
+    assert _exec_config([]).lazy_observations is True  # default since the fidelity tests (test_lazy_fidelity)
+    assert _exec_config(["--no-lazy-render"]).lazy_observations is False  # every step rendered
     cfg = _exec_config(["--lazy-render", "--workers", "2"])
     assert cfg.lazy_observations is True and cfg.to_dict()["lazy_observations"] is True
     assert "DEVA_EGL_DEVICES" not in os.environ
