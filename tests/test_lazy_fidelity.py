@@ -42,18 +42,18 @@ def obs_hash(obs) -> str:
 
 class HashingChunkedPolicy(Policy):
     """Seeded random chunks of 8 actions; logs a hash of every observation it reads (``READS``,
-    per episode id). It must see images and a state each time."""
+    per episode and variant). It must see images and a state each time."""
 
-    READS: dict[int, list[str]] = {}
+    READS: dict[str, list[str]] = {}  # by "<episode>/<variant>"
 
     def __init__(self, action_dim: int = 4):
         self.spec = PolicySpec(action_dim=int(action_dim), chunk_length=8)
         self.rngs: dict[int, np.random.Generator] = {}
-        self.episodes: dict[int, int] = {}
+        self.episodes: dict[int, str] = {}
 
     def reset(self, slot, episode):
         self.rngs[slot] = np.random.default_rng([episode.seed, episode.episode])
-        self.episodes[slot] = episode.episode
+        self.episodes[slot] = f"{episode.episode}/{episode.variant}"
 
     def act(self, slots, observations):
         for s, o in zip(slots, observations):
@@ -67,14 +67,14 @@ class HashRecorder:
 
     def __init__(self, every: int = 1):
         self.record_every = every
-        self.log: dict[int, list[tuple]] = {}
+        self.log: dict[str, list[tuple]] = {}  # by "<episode>/<variant>"
         self._ep = None
 
     def spawn(self):
         return self
 
     def start_episode(self, key, info, first_obs):
-        self._ep = key.episode
+        self._ep = f"{key.episode}/{key.variant}"
         self.log[self._ep] = [(0, obs_hash(first_obs), 0.0)]
 
     def log_step(self, t, obs, action, reward, info):
@@ -183,3 +183,16 @@ def test_record_every_flag_reaches_the_recorder_and_is_checked(tmp_path):
                              "--record-every", "0"])
     with pytest.raises(UsageError, match="--record-every"):
         recorder_factory_from_args(bad)
+
+
+@pytest.mark.sim
+def test_noise_perturbation_reads_every_frame_so_lazy_perturb_runs_are_identical(policy_dir, tmp_path, monkeypatch):
+    """The noise axis corrupts images with a per-step random draw, so it must see every frame
+    (``reads_every_observation``): a lazy ``perturb`` run (now the default) equals the every-step one
+    (before the fix, its episodes failed with a KeyError on an unrendered observation)."""
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    policy_dir(5)
+    base = dict(suite="metaworld_mt50", tasks="43", rollouts=1, seeds=(0,), max_steps=12, variants=("", "noise:3"),
+                env_wrappers=("deva_bench.perturb:wrap",), command="perturb")
+    ref = evaluate(base, tmp_path / "eager", lazy=False, recorder=HashRecorder())
+    check_against(ref, evaluate(base, tmp_path / "lazy", lazy=True), 5, None)

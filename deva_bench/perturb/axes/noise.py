@@ -127,6 +127,7 @@ def corrupt(img: np.ndarray, p: dict, rng: np.random.Generator) -> np.ndarray:
 
 class NoisePerturbation(gym.ObservationWrapper):
     axis = "noise"
+    reads_every_observation = True  # a random draw per frame: lazy rendering must not skip any (issue 14)
 
     def __init__(self, env: gym.Env, protocol, cameras: str = "third_person"):
         super().__init__(env)
