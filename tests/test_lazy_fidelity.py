@@ -183,6 +183,9 @@ def test_record_every_flag_reaches_the_recorder_and_is_checked(tmp_path):
                              "--record-every", "0"])
     with pytest.raises(UsageError, match="--record-every"):
         recorder_factory_from_args(bad)
+    alone = parser.parse_args(["run", "libero_spatial", "--policy", "random", "--record-every", "2"])
+    with pytest.raises(UsageError, match="--record-every needs --record"):
+        recorder_factory_from_args(alone)
 
 
 @pytest.mark.sim

@@ -89,6 +89,10 @@ def recorder_factory_from_args(args):
 
     kind = getattr(args, "record", None)
     if not kind:
+        if getattr(args, "record_every", 1) != 1:
+            from deva_bench.errors import UsageError
+
+            raise UsageError("--record-every needs --record rerun|video")
         return None
     parse_kinds(kind)  # bad names fail before anything runs
     cams = tuple(c.strip() for c in (args.record_cameras or "").split(",") if c.strip())
