@@ -14,27 +14,24 @@ from pathlib import Path
 from typing import Any
 
 
-class MemorySampler:
-    """Samples RSS of this process and its children every ``period`` s (a background thread)."""
+class Sampler:
+    """A background thread calling ``sample()`` every ``period`` s (and once more on exit) while
+    the ``with`` block runs; the one sampling loop the benchmarks share."""
 
-    def __init__(self, period: float = 0.5):
-        import psutil
-
-        self.me = psutil.Process()
+    def __init__(self, period: float):
         self.period = period
-        self.samples: dict[int, list[int]] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
-    def _run(self) -> None:
-        import psutil
+    def sample(self) -> None:
+        raise NotImplementedError
 
-        while not self._stop.is_set():
-            for p in [self.me, *self.me.children(recursive=True)]:
-                try:
-                    self.samples.setdefault(p.pid, []).append(p.memory_info().rss)
-                except psutil.Error:
-                    pass
+    def _run(self) -> None:
+        while True:
+            stopping = self._stop.is_set()
+            self.sample()
+            if stopping:
+                return
             self._stop.wait(self.period)
 
     def __enter__(self):
@@ -44,6 +41,26 @@ class MemorySampler:
     def __exit__(self, *exc):
         self._stop.set()
         self._thread.join()
+
+
+class MemorySampler(Sampler):
+    """Samples RSS of this process and its children every ``period`` s (a background thread)."""
+
+    def __init__(self, period: float = 0.5):
+        import psutil
+
+        super().__init__(period)
+        self.me = psutil.Process()
+        self.samples: dict[int, list[int]] = {}
+
+    def sample(self) -> None:
+        import psutil
+
+        for p in [self.me, *self.me.children(recursive=True)]:
+            try:
+                self.samples.setdefault(p.pid, []).append(p.memory_info().rss)
+            except psutil.Error:
+                pass
 
     def report(self, pids: set[int] | None = None, min_mb: float = 200.0) -> list[dict[str, float]]:
         """Per process with a simulator in it (peak over ``min_mb``): peak, first and last MB."""

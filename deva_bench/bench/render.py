@@ -28,13 +28,13 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from deva_bench.bench.execution import Sampler
 from deva_bench.policy.base import EpisodeInfo, Policy, PolicySpec
 
 EXECUTES = (1, 5, 8)
@@ -82,16 +82,16 @@ def rss_bytes(pids: Sequence[int] | None = None) -> int:
     return total
 
 
-class CompletionClock:
+class CompletionClock(Sampler):
     """Timestamps each line appended to ``episodes.jsonl`` (a background thread polling its size),
     with the RSS at that moment of this process or (``children``: pool workers) of its children."""
 
     def __init__(self, path: Path, children: bool = False, period: float = 0.005):
-        self.path, self.period, self.children = Path(path), period, children
+        super().__init__(period)
+        self.path, self.children = Path(path), children
         self.times: list[float] = []
         self.rss: list[int] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._size = -1
 
     def _lines(self) -> int:
         try:
@@ -100,35 +100,22 @@ class CompletionClock:
         except OSError:
             return 0
 
-    def _run(self) -> None:
+    def sample(self) -> None:
         import psutil
 
-        size = -1
-        while True:
-            stopping = self._stop.is_set()
-            try:
-                s = self.path.stat().st_size
-            except OSError:
-                s = -1
-            if s != size:
-                size = s
-                n = self._lines()
-                if n > len(self.times):
-                    now = time.perf_counter()
-                    mem = rss_bytes([c.pid for c in psutil.Process().children()] if self.children else None)
-                    self.times += [now] * (n - len(self.times))
-                    self.rss += [mem] * (n - len(self.rss))
-            if stopping:
-                return
-            self._stop.wait(self.period)
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join()
+        try:
+            s = self.path.stat().st_size
+        except OSError:
+            s = -1
+        if s == self._size:
+            return
+        self._size = s
+        n = self._lines()
+        if n > len(self.times):
+            now = time.perf_counter()
+            mem = rss_bytes([c.pid for c in psutil.Process().children()] if self.children else None)
+            self.times += [now] * (n - len(self.times))
+            self.rss += [mem] * (n - len(self.rss))
 
 
 def _throughput(times: Sequence[float], steps: Sequence[int], warmup: int) -> dict[str, Any]:
