@@ -15,8 +15,10 @@ from typing import Any
 
 
 class Sampler:
-    """A background thread calling ``sample()`` every ``period`` s (and once more on exit) while
-    the ``with`` block runs; the one sampling loop the benchmarks share."""
+    """A background thread calling ``sample()`` every ``period`` s while the ``with`` block runs
+    (once more on exit if ``SAMPLE_ON_EXIT``); the one sampling loop the benchmarks share."""
+
+    SAMPLE_ON_EXIT = False
 
     def __init__(self, period: float):
         self.period = period
@@ -29,6 +31,8 @@ class Sampler:
     def _run(self) -> None:
         while True:
             stopping = self._stop.is_set()
+            if stopping and not self.SAMPLE_ON_EXIT:
+                return
             self.sample()
             if stopping:
                 return

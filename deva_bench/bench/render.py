@@ -86,6 +86,8 @@ class CompletionClock(Sampler):
     """Timestamps each line appended to ``episodes.jsonl`` (a background thread polling its size),
     with the RSS at that moment of this process or (``children``: pool workers) of its children."""
 
+    SAMPLE_ON_EXIT = True  # a line written just before the block ends still gets its timestamp
+
     def __init__(self, path: Path, children: bool = False, period: float = 0.005):
         super().__init__(period)
         self.path, self.children = Path(path), children
