@@ -33,7 +33,8 @@ from conftest import REPO, cli_env, deva_cmd
 from deva_bench.policy.remote import codec
 
 MIN_BAD_FRAMES, MIN_GOOD_REQUESTS = 1000, 1000
-QUIET_S, MIN_FUZZ_S, MAX_FUZZ_S = 2.0, 8.0, 40.0
+QUIET_S, MIN_FUZZ_S, MAX_FUZZ_S = 2.0, 8.0, 90.0
+PROGRESS_EVERY = 100  # the good client reports its count this often, so a count read lags by up to this
 FUZZERS, FUZZ_RATE, FUZZ_NICE = 3, 200.0, 10  # loopback clients, bad frames per second (together), their nice
 P99_LIMIT_MS, MAX_STALL_MS, RSS_LIMIT_MB = 50.0, 1000.0, 200.0
 HUGE = 31 * 2**20
@@ -62,7 +63,7 @@ while not select.select([sys.stdin], [], [], 0)[0]:
     samples.append((time.time(), (time.perf_counter() - t) * 1e3))
     assert a.shape == (1, 7) and a[0, -1] == -1.0
     n += 1
-    if n % 100 == 0:
+    if n % int(sys.argv[2]) == 0:
         print("n", n, flush=True)
     time.sleep(0.001)
 print(json.dumps(samples), flush=True)
@@ -200,7 +201,7 @@ class GoodClient:
     """The GOOD_CLIENT process; ``count`` follows its progress lines."""
 
     def __init__(self, url):
-        self.proc = subprocess.Popen([sys.executable, "-c", GOOD_CLIENT, url], stdin=subprocess.PIPE,
+        self.proc = subprocess.Popen([sys.executable, "-c", GOOD_CLIENT, url, str(PROGRESS_EVERY)], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, text=True, env=cli_env(), cwd=REPO)
         assert self.proc.stdout.readline().strip() == "ready"
         self.count, self.samples = 0, None
@@ -262,7 +263,10 @@ def test_fuzzed_server_keeps_serving_a_good_client(tmp_path):
                         results.append((item[0], reply, code))
 
         t_start, count0, passes = time.time(), good.count, 0
-        while passes == 0 or ((time.time() - t_start < MIN_FUZZ_S or good.count - count0 < MIN_GOOD_REQUESTS)
+        # Fuzz until the good client has made enough requests (counted, not timed: a loaded machine
+        # only makes this take longer). Both count reads lag by up to PROGRESS_EVERY, hence the margin.
+        while passes == 0 or ((time.time() - t_start < MIN_FUZZ_S
+                               or good.count - count0 < MIN_GOOD_REQUESTS + PROGRESS_EVERY)
                               and time.monotonic() < deadline):
             order = rng.permutation(len(small))
             parts = [[small[j] for j in order[k::FUZZERS]] for k in range(FUZZERS)]
