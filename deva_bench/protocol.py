@@ -75,6 +75,7 @@ class Catalog:
     suites: dict[str, SuiteProtocol]
     groups: dict[str, tuple[str, ...]]
     aliases: dict[str, str]
+    invalid: dict[str, str] = field(default_factory=dict)  # file name -> why it was not read
 
     def names(self) -> list[str]:
         return sorted([*self.suites, *self.groups, *self.aliases])
@@ -177,34 +178,51 @@ def _build(name: str, raw: dict[str, Any], defaults: dict[str, Any], source: str
         raise UsageError(f"{source}: suite {name!r}: {e}") from None
 
 
+def _read_suite_file(path: Path, known: set[str]) -> tuple[dict, dict, dict]:
+    """One suite file's suites, groups and aliases; a UsageError says what is wrong with it."""
+    try:
+        doc = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except UnicodeDecodeError as e:
+        raise UsageError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
+    except yaml.YAMLError as e:
+        raise UsageError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("suites"), dict):
+        raise UsageError(f"{path}: expected a mapping with a 'suites' mapping")
+    defaults = doc.get("defaults") or {}
+    groups_doc, aliases_doc = doc.get("groups") or {}, doc.get("aliases") or {}
+    if not all(isinstance(x, dict) for x in (defaults, groups_doc, aliases_doc)):
+        raise UsageError(f"{path}: 'defaults', 'groups' and 'aliases' must be mappings")
+    if not all(isinstance(m, list) for m in groups_doc.values()):
+        raise UsageError(f"{path}: each group must be a list of suite names")
+    suites = {}
+    for name, raw in doc["suites"].items():
+        name = str(name)
+        if name in known or name in suites:
+            raise UsageError(f"{path}: suite {name!r} is declared twice")
+        suites[name] = _build(name, raw, defaults, path.name)
+    return (suites, {str(g): tuple(str(x) for x in m) for g, m in groups_doc.items()},
+            {str(a): str(t) for a, t in aliases_doc.items()})
+
+
 def load_catalog_from(directory: Path) -> Catalog:
-    """Read every ``*.yaml`` in ``directory`` into one catalog of suites, groups and aliases."""
+    """Read every ``*.yaml`` in ``directory`` into one catalog of suites, groups and aliases.
+
+    A file that cannot be used is left out whole and named in ``Catalog.invalid`` (with why), so
+    one broken file does not stop commands that use the other files' suites."""
     suites: dict[str, SuiteProtocol] = {}
     groups: dict[str, tuple[str, ...]] = {}
     aliases: dict[str, str] = {}
+    invalid: dict[str, str] = {}
     for path in sorted(Path(directory).glob("*.yaml")):
         try:
-            doc = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-        except UnicodeDecodeError as e:
-            raise UsageError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
-        except yaml.YAMLError as e:
-            raise UsageError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
-        if not isinstance(doc, dict) or not isinstance(doc.get("suites"), dict):
-            raise UsageError(f"{path}: expected a mapping with a 'suites' mapping")
-        defaults = doc.get("defaults") or {}
-        groups_doc, aliases_doc = doc.get("groups") or {}, doc.get("aliases") or {}
-        if not all(isinstance(x, dict) for x in (defaults, groups_doc, aliases_doc)):
-            raise UsageError(f"{path}: 'defaults', 'groups' and 'aliases' must be mappings")
-        if not all(isinstance(m, list) for m in groups_doc.values()):
-            raise UsageError(f"{path}: each group must be a list of suite names")
-        for name, raw in doc["suites"].items():
-            name = str(name)
-            if name in suites:
-                raise UsageError(f"{path}: suite {name!r} is declared twice")
-            suites[name] = _build(name, raw, defaults, path.name)
-        groups.update({str(g): tuple(str(x) for x in m) for g, m in groups_doc.items()})
-        aliases.update({str(a): str(t) for a, t in aliases_doc.items()})
-    return Catalog(suites, groups, aliases)
+            file_suites, file_groups, file_aliases = _read_suite_file(path, set(suites))
+        except UsageError as e:
+            invalid[path.name] = str(e)
+            continue
+        suites.update(file_suites)
+        groups.update(file_groups)
+        aliases.update(file_aliases)
+    return Catalog(suites, groups, aliases, invalid)
 
 
 @lru_cache(maxsize=None)
@@ -230,6 +248,7 @@ def load_suite(name: str) -> SuiteProtocol:
     cat = catalog()
     name = cat.aliases.get(name, name)
     if name not in cat.suites:
+        unread = "".join(f" Not read: {why}" for why in cat.invalid.values())
         raise UsageError(f"unknown suite {name!r}.{suggest(name, cat.names())} "
-                         f"Valid: {', '.join(cat.names())}")
+                         f"Valid: {', '.join(cat.names())}.{unread}")
     return cat.suites[name]

@@ -273,3 +273,26 @@ def test_more_bad_cli_input_is_one_line(argv, needle, tmp_path, capsys):
         argv = [*argv, "--out", str(tmp_path / "r"), "--rollouts", "1", "--max-steps", "2", "--no-progress"]
     one_line_error(argv, capsys, needle)
     assert not (tmp_path / "r").exists()
+
+
+def test_a_bad_suite_file_leaves_the_other_suites_usable(tmp_path, monkeypatch, capsys):
+    """One broken file is named (``suites`` exits 2 after listing the rest); the other files'
+    suites still resolve, and asking for a missing suite says which file was not read."""
+    from deva_bench.protocol import load_suite
+
+    (tmp_path / "a_good.yaml").write_text(SUITE)
+    (tmp_path / "b_bad.yaml").write_text("suites:\n  x: [1\n")
+    monkeypatch.setenv("DEVA_SUITES_DIR", str(tmp_path))
+    out = one_line_error(["suites"], capsys, "b_bad.yaml: not valid YAML")
+    assert "tasks=2" in out
+    assert load_suite("s").n_tasks == 2
+    with pytest.raises(UsageError, match="Not read: .*b_bad.yaml: not valid YAML"):
+        load_suite("x")
+
+
+def test_a_suite_declared_in_two_files_drops_the_second(tmp_path, monkeypatch, capsys):
+    (tmp_path / "a.yaml").write_text(SUITE)
+    (tmp_path / "b.yaml").write_text(SUITE)
+    monkeypatch.setenv("DEVA_SUITES_DIR", str(tmp_path))
+    out = one_line_error(["suites"], capsys, "b.yaml: suite 's' is declared twice")
+    assert "tasks=2" in out

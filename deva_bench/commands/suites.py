@@ -1,4 +1,8 @@
-"""``deva-bench suites [SUITE]``: list the declared suites, groups and aliases; or one suite's tasks."""
+"""``deva-bench suites [SUITE]``: list the declared suites, groups and aliases; or one suite's tasks.
+
+Files that could not be read are named on stderr, one line each, after the listing (exit 2)."""
+import sys
+
 from deva_bench.protocol import catalog, resolve_suites
 
 HELP = "list the suites declared in suites/*.yaml (with SUITE: its tasks, by index and name)"
@@ -23,4 +27,6 @@ def main(args) -> int:
         print(f"{g:22s} group: {', '.join(members)}")
     for a, t in sorted(cat.aliases.items()):
         print(f"{a:22s} alias of {t}")
-    return 0
+    for why in cat.invalid.values():
+        print(f"deva-bench: error: {why}", file=sys.stderr)
+    return 2 if cat.invalid else 0
