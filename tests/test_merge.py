@@ -41,3 +41,15 @@ def test_shards_merged_equal_unsharded(tmp_path):
     bad = merge(s0, other, "--out", tmp_path / "bad")
     assert bad.returncode == 2 and "max_steps" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "bad").exists()
+
+    from deva_bench.store.lock import RunLock
+
+    with RunLock(s0):  # a run still being written (here: held by this process) is not merged
+        busy = merge(s0, s1, "--out", tmp_path / "busy")
+    assert busy.returncode == 2 and "is in use by another deva-bench run" in busy.stderr, busy.stderr
+    assert len(busy.stderr.strip().splitlines()) == 1 and not (tmp_path / "busy").exists()
+    (tmp_path / "taken").mkdir()
+    with RunLock(tmp_path / "taken"):  # a second merge into the same --out
+        taken = merge(s0, s1, "--out", tmp_path / "taken")
+    assert taken.returncode == 2 and "being written by another" in taken.stderr, taken.stderr
+    assert [p.name for p in (tmp_path / "taken").iterdir()] == ["run.lock"]

@@ -14,7 +14,10 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any, Sequence
 
+from contextlib import ExitStack
+
 from deva_bench.errors import UsageError
+from deva_bench.store.lock import LOCK_FILE, RunLock
 from deva_bench.store.manifest import Manifest
 from deva_bench.types import EpisodeResult
 
@@ -39,17 +42,33 @@ def full_key_order(manifest: Manifest, run_dir: Path) -> list[str]:
 
 
 def merge_runs(refs: Sequence[str | os.PathLike], out: str | os.PathLike) -> Path:
-    """Merge the runs ``refs`` into a new run directory ``out``; returns it."""
+    """Merge the runs ``refs`` into a new run directory ``out``; returns it.
+
+    Every input run and ``out`` are locked (``run.lock``) for the whole merge: a run still being
+    written, or a second merge into the same ``out``, is a one-line error, never a partial merge."""
     from deva_bench.runner.run import resolve_run_dir
-    from deva_bench.store import EpisodeStore, read_manifest, write_manifest
-    from deva_bench.store.episodes import scan_episodes
 
     if not refs:
         raise UsageError("give at least one RUN to merge")
     out = Path(out)
-    if out.exists() and any(out.iterdir()):
+    if out.exists() and any(p.name != LOCK_FILE for p in out.iterdir()):
         raise UsageError(f"{out} exists and is not empty; pick a new --out")
     dirs = [resolve_run_dir(r) for r in refs]
+    if out.resolve() in {d.resolve() for d in dirs}:
+        raise UsageError(f"--out {out} is one of the runs being merged; pick a new --out")
+    with ExitStack() as locks:
+        for d in dict.fromkeys(d.resolve() for d in dirs):
+            try:
+                locks.enter_context(RunLock(d))
+            except PermissionError:  # a read-only run folder: nothing can be writing it
+                pass
+        return _merge_locked(dirs, out, locks)
+
+
+def _merge_locked(dirs: list[Path], out: Path, locks: ExitStack) -> Path:
+    from deva_bench.store import EpisodeStore, read_manifest, write_manifest
+    from deva_bench.store.episodes import scan_episodes
+
     manifests = [read_manifest(d) for d in dirs]
     first = _identity(manifests[0])
     for d, m in zip(dirs[1:], manifests[1:]):
@@ -77,6 +96,12 @@ def merge_runs(refs: Sequence[str | os.PathLike], out: str | os.PathLike) -> Pat
     position = {k: i for i, k in enumerate(order)}
     merged = sorted(best.values(), key=lambda r: position.get(r.key.id, len(order)))
     out.mkdir(parents=True, exist_ok=True)
+    try:
+        locks.enter_context(RunLock(out))
+    except UsageError:
+        raise UsageError(f"{out} is being written by another deva-bench merge or run; pick a new --out") from None
+    if any(p.name != LOCK_FILE for p in out.iterdir()):  # another process got here first
+        raise UsageError(f"{out} exists and is not empty; pick a new --out")
     store = EpisodeStore(out)
     try:
         for r in merged:
