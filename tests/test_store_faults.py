@@ -165,3 +165,18 @@ def test_second_resume_exits_2_naming_the_holder(tmp_path):
         assert f"pid {os.getpid()}" in lock.path.read_text()
     p = _deva("run", "--resume", run, "--no-progress", "--no-report")
     assert p.returncode == 0, p.stderr  # nothing pending: finishes at once
+
+
+def test_status_tells_a_killed_run_from_a_running_one(tmp_path):
+    """A manifest left "running" by a killed writer (no process holds run.lock) is reported as
+    stopped with the --resume line; while a process holds the lock, status names it."""
+    run = forge_run(tmp_path / "run", n_done=4, status="running", **LIBERO)
+    st = _deva("status", run)
+    assert st.returncode == 0, st.stderr
+    assert "NOT running: stopped before it finished" in st.stdout and f"--resume {run}" in st.stdout, st.stdout
+    with RunLock(run):
+        st = _deva("status", run)
+    assert f"running now: pid {os.getpid()}" in st.stdout and "NOT running" not in st.stdout, st.stdout
+    done = forge_run(tmp_path / "done", **LIBERO)
+    quiet = _deva("status", done).stdout
+    assert "NOT running" not in quiet and "running now" not in quiet, quiet

@@ -15,6 +15,7 @@ def main(args) -> int:
     from deva_bench.scoring.live import status_lines
     from deva_bench.store import read_manifest
     from deva_bench.store.episodes import EPISODES_FILE, scan_episodes
+    from deva_bench.store.lock import lock_holder
 
     run = resolve_run(args.run)
     manifest = read_manifest(run)
@@ -22,6 +23,12 @@ def main(args) -> int:
     ep = run / EPISODES_FILE
     idle = time.time() - ep.stat().st_mtime if ep.exists() else None
     lines = status_lines(manifest.to_dict(), scan.results, idle)
+    holder = lock_holder(run)
+    if holder:
+        lines.insert(1, f"  running now: {holder}")
+    elif manifest.status == "running":  # its writer died without closing the manifest (SIGKILL, power)
+        lines.insert(1, "  NOT running: stopped before it finished (killed?); continue it with "
+                        f"deva-bench run --resume {run}")
     lines += [f"  warning: {p}" for p in scan.problems()]
     print("\n".join(lines))
     return 0

@@ -53,3 +53,23 @@ class RunLock:
 
     def __exit__(self, *exc) -> None:
         self.release()
+
+
+def lock_holder(run_dir: str | os.PathLike) -> str | None:
+    """Who holds ``run_dir``'s lock now (its pid/host line), or None if no process does.
+
+    Only reads: opens the lock file read-only and tries a shared lock, released at once."""
+    path = Path(run_dir) / LOCK_FILE
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except OSError:
+        return os.read(fd, 512).decode(errors="replace").strip() or "a process that has not said who it is"
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
