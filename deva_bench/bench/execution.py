@@ -124,7 +124,8 @@ def _harness(suite: str, task: int, episodes: int, max_steps: int, seed: int, ba
 
     cfg = RunConfig(suite=suite, policy="zero", tasks=str(task), rollouts=episodes, seeds=(seed,), max_steps=max_steps)
     t0 = time.perf_counter()
-    run = run_evaluation(cfg, out=out, progress=False, execution=ExecConfig(backend=backend, workers=workers))
+    exe = ExecConfig(backend=backend, workers=workers, lazy_observations=False)  # renders every step, as (a)
+    run = run_evaluation(cfg, out=out, progress=False, execution=exe)
     wall = time.perf_counter() - t0
     res = read_episodes(run)
     return {"wall_s": wall, "steps": sum(r.steps for r in res), "episode_s": [r.wall_time_s for r in res],

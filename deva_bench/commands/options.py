@@ -11,7 +11,7 @@ import argparse
 
 def add_execution_arguments(p) -> None:
     """The execution flag group (see docs/execution.md)."""
-    from deva_bench.runner.executors.base import BACKENDS
+    from deva_bench.runner.executors.base import BACKENDS, ExecConfig
 
     g = p.add_argument_group("execution (see docs/execution.md)")
     g.add_argument("--backend", default=None, choices=BACKENDS,
@@ -25,7 +25,7 @@ def add_execution_arguments(p) -> None:
                    help="pool/ray: rerun once an episode whose worker crashed or timed out")
     g.add_argument("--fast-render", action="store_true",
                    help="no shadows/reflections/multisampling: faster, changes images (recorded in the manifest)")
-    g.add_argument("--lazy-render", action=argparse.BooleanOptionalAction, default=True,
+    g.add_argument("--lazy-render", action=argparse.BooleanOptionalAction, default=ExecConfig.lazy_observations,
                    help="render cameras only for the steps whose observation is read (policy query, recorder): "
                         "bit-identical outcomes, ~3x faster LIBERO with chunked policies; on by default, "
                         "--no-lazy-render renders every step (recorded in the manifest)")
@@ -49,7 +49,7 @@ def exec_config_from_args(args):
     return ExecConfig(backend=backend, workers=workers, address=getattr(args, "address", None),
                       episode_timeout=getattr(args, "episode_timeout", None),
                       retry_crashed=bool(getattr(args, "retry_crashed", False)),
-                      lazy_observations=bool(getattr(args, "lazy_render", True)))
+                      lazy_observations=bool(getattr(args, "lazy_render", ExecConfig.lazy_observations)))
 
 
 def set_egl_devices(text: str | None) -> None:

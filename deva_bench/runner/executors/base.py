@@ -24,8 +24,9 @@ class ExecConfig:
     address: str | None = None            # ray: cluster address; None = start a local cluster
     episode_timeout: float | None = None  # pool/ray: wall seconds per episode, policy calls included
     retry_crashed: bool = False           # pool/ray: rerun once an episode whose worker died or hung
-    lazy_observations: bool = False       # step observations nobody reads are not returned (nor rendered,
-                                          # where the env supports it): issue 14, see docs/execution.md
+    lazy_observations: bool = True        # step observations nobody reads are not returned (nor rendered,
+                                          # where the env supports it): issue 14, see docs/execution.md.
+                                          # THE default: the CLI's --lazy-render/--no-lazy-render reads it
 
     def validate(self) -> None:
         """Raise UsageError (one line) on bad settings, before anything is written."""

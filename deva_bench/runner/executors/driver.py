@@ -11,8 +11,8 @@ whole step, policy included: a policy call waits at most until the earliest limi
 
 Before each step the driver knows whether the observation it returns will be read (by the policy:
 the slot's chunk is used up; or by a recorder) and says so in the step command (``observe``). With
-``ExecConfig.lazy_observations`` off (the default) every observation is marked as read; when on, the
-env host returns None for an unread one (and tells the env, which may skip rendering it), so no
+``ExecConfig.lazy_observations`` off (``--no-lazy-render``) every observation is marked as read; when
+on (the default), the env host returns None for an unread one (and tells the env, which may skip rendering it), so no
 unread observation can reach the policy: one that would is refused as the episode's error."""
 from __future__ import annotations
 
