@@ -190,7 +190,7 @@ def test_tiny_overfits_one_batch(cfg):
     m = fresh(c)
     b = make_batch(c)
     losses = m.losses
-    m.losses = lambda batch, stage: losses(batch, stage, generator=torch.Generator().manual_seed(0))
+    m.losses = lambda batch, stage, generator=None: losses(batch, stage, generator=torch.Generator().manual_seed(0))
     hist = train(m, lambda s: b, stage=2, steps=50)
     assert hist[-1]["action"] < hist[0]["action"] / 10, (hist[0], hist[-1])
     # the decoders are frozen in stage 2 (their losses stay, unit weight): the trained terms fall

@@ -2,10 +2,14 @@
 
 Stage 1: video expert + affordance/depth decoders. Stage 2 (usually ``--init`` a stage-1
 checkpoint): adds the action expert and fusion, decoders frozen. Writes a checkpoint directory
-(model.safetensors + config.json). Episode format: docs/deva.md.
+(model.safetensors + config.json). Episode format: docs/deva.md. ``--nproc N`` runs the same
+command as N torchrun processes (FSDP; ``--device cuda``: one GPU each), ``--accumulate A`` averages
+A micro-batches per step: the global batch is batch x A x N.
 """
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 from deva_bench.errors import UsageError
@@ -24,7 +28,13 @@ def add_arguments(p):
     p.add_argument("--set", action="append", metavar="KEY=VALUE", default=None,
                    help="override a config value, e.g. tokenizer.path=/models/cosmos text.path=/models/t5")
     p.add_argument("--steps", type=int, default=None, help="optimiser steps (default: the config's)")
-    p.add_argument("--batch", type=int, default=None, help="batch size (default: the config's)")
+    p.add_argument("--batch", type=int, default=None, help="micro-batch per process (default: the config's)")
+    p.add_argument("--accumulate", type=int, default=None,
+                   help="micro-batches averaged per optimiser step on each process (default 1; on --resume: "
+                        "what keeps the run's global batch)")
+    p.add_argument("--nproc", type=int, default=1,
+                   help="processes on this machine, started with torchrun (FSDP full shard; one GPU each with "
+                        "--device cuda, gloo on CPU)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
@@ -35,6 +45,34 @@ def add_arguments(p):
                         "action_norm=percentile)")
     p.add_argument("--resume", action="store_true", help="continue the unfinished training in --out")
     p.add_argument("--save-every", type=int, default=None, help="steps between resumable checkpoints")
+    p.add_argument("--eval", default=None, metavar="SUITE",
+                   help="with --eval-every: evaluate snapshots with `deva-bench run SUITE --policy deva` in the background")
+    p.add_argument("--eval-every", type=int, default=None, metavar="N", help="snapshot + evaluate every N stage steps")
+    p.add_argument("--eval-arg", action="append", default=None, metavar="ARG",
+                   help="an argument for that deva-bench run, e.g. --eval-arg=--tasks=0 --eval-arg=--rollouts=2")
+
+
+# flags passed on to each torchrun process as they were given (``--nproc`` itself is not)
+_VALUE_FLAGS = ("config", "stage", "data", "init", "out", "steps", "batch", "accumulate", "seed", "device",
+                "threads", "log_every", "save_every", "eval", "eval_every", "variant")
+
+
+def torchrun_command(args) -> list[str]:
+    """``python -m torch.distributed.run --standalone --nproc_per_node N -m deva_bench train ...``:
+    the same training as ``args`` in ``args.nproc`` processes."""
+    argv = ["train", args.model]
+    for name in _VALUE_FLAGS:
+        value = getattr(args, name)
+        if value is not None:
+            argv += [f"--{name.replace('_', '-')}", str(value)]
+    for value in args.set or []:
+        argv += ["--set", value]
+    for value in args.eval_arg or []:
+        argv.append(f"--eval-arg={value}")
+    if args.resume:
+        argv.append("--resume")
+    return [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={args.nproc}",
+            "-m", "deva_bench", *argv]
 
 
 def main(args) -> int:
@@ -42,9 +80,20 @@ def main(args) -> int:
         raise UsageError(f"unknown model {args.model!r} to train; valid: {', '.join(MODELS)}")
     if not Path(args.data).is_dir():
         raise UsageError(f"--data {args.data}: not a directory of episode .npz files")
+    if args.nproc < 1:
+        raise UsageError(f"--nproc {args.nproc}: must be >= 1")
+    if args.accumulate is not None and args.accumulate < 1:
+        raise UsageError(f"--accumulate {args.accumulate}: must be >= 1")
     from deva_bench.policy.deva import _import_torch
 
     torch = _import_torch()
+    if args.nproc > 1:
+        if args.device.startswith("cuda") and torch.cuda.device_count() < args.nproc:
+            raise UsageError(f"--nproc {args.nproc} --device cuda: this machine has {torch.cuda.device_count()} GPU(s)")
+        from deva_bench.models.deva.train import check_eval
+
+        check_eval(args.eval, args.eval_every, args.eval_arg)
+        return subprocess.call(torchrun_command(args))
     if args.threads:
         torch.set_num_threads(args.threads)
     from deva_bench.models.deva.train import train_stage
@@ -52,5 +101,6 @@ def main(args) -> int:
     overrides = [*(args.set or []), *([f"variant={args.variant}"] if args.variant else [])]
     train_stage(args.stage, args.data, config=args.config, init=args.init, out=args.out, overrides=overrides or None,
                 steps=args.steps, batch=args.batch, seed=args.seed, device=args.device, log_every=args.log_every,
-                resume=args.resume, save_every=args.save_every)
+                resume=args.resume, save_every=args.save_every, accumulate=args.accumulate,
+                eval_every=args.eval_every, eval_suite=args.eval, eval_args=args.eval_arg)
     return 0

@@ -26,13 +26,15 @@ class CheckpointMismatch(UsageError):
 
 
 def save_checkpoint(directory: Path, model: DevaModel, stats: dict[str, Any] | None = None,
-                    meta: dict[str, Any] | None = None) -> Path:
-    """Write weights + JSON config into ``directory`` (created); returns it."""
+                    meta: dict[str, Any] | None = None, state: dict[str, torch.Tensor] | None = None) -> Path:
+    """Write weights + JSON config into ``directory`` (created); returns it. ``state``: the weights
+    to write instead of ``model.state_dict()`` (a sharded model's gathered full state)."""
     from safetensors.torch import save_file
 
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
+    if state is None:
+        state = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
     tmp = d / (WEIGHTS + ".tmp")
     save_file(state, str(tmp), metadata={"format": FORMAT})
     tmp.replace(d / WEIGHTS)

@@ -61,16 +61,36 @@ def lr_factor(step: int, warmup: int, decay_end: int, decay_to: float = 0.3, hol
 
 
 class BatchSampler:
-    """Random batches (with replacement) from ``indices`` of ``ds``, reproducible from ``seed``;
-    its RNG state is part of the resume state."""
+    """Step s's global batch: ``batch x accumulate x world`` samples drawn (with replacement) from
+    ``indices`` of ``ds`` by one RNG seeded with ``seed`` -- the same draw on every process -- cut
+    into micro-batches of ``batch``; process ``rank`` takes micro-batches ``rank*accumulate`` ..
+    ``(rank+1)*accumulate - 1``. Each micro-batch's noise is seeded by (seed, phase, step, its
+    index) (:func:`noise_seed`), so a step's samples, noise and averaged gradient depend on the
+    global batch only: N processes with accumulation A train as one process with accumulation N*A.
+    Its RNG state (the data position) is part of the resume state."""
 
-    def __init__(self, ds: EpisodeDataset, indices: list[int], batch: int, seed: int, device: str = "cpu"):
+    def __init__(self, ds: EpisodeDataset, indices: list[int], batch: int, seed: int, device: str = "cpu",
+                 accumulate: int = 1, world: int = 1, rank: int = 0):
         self.ds, self.indices, self.batch, self.device = ds, list(indices), batch, device
+        self.accumulate, self.world, self.rank = accumulate, world, rank
         self.rng = np.random.default_rng(seed)
 
-    def __call__(self, step: int) -> Batch:
-        idx = self.rng.integers(len(self.indices), size=self.batch)
-        return collate([self.ds.sample(self.indices[int(i)]) for i in idx], self.device)
+    @property
+    def global_batch(self) -> int:
+        return self.batch * self.accumulate * self.world
+
+    def __call__(self, step: int) -> list[tuple[int, Batch]]:
+        """This process's micro-batches of ``step``: (global micro-batch index, Batch)."""
+        idx = self.rng.integers(len(self.indices), size=self.global_batch)
+        mine = range(self.rank * self.accumulate, (self.rank + 1) * self.accumulate)
+        return [(j, collate([self.ds.sample(self.indices[int(i)]) for i in idx[j * self.batch:(j + 1) * self.batch]],
+                            self.device)) for j in mine]
+
+
+def noise_seed(seed: int, stage, step: int, micro: int) -> int:
+    """The seed of micro-batch ``micro``'s noise at ``step`` of phase ``stage``."""
+    phase = {"tokenizer": 0, 1: 1, 2: 2}.get(stage, 3)
+    return int(np.random.SeedSequence([seed, phase, step, micro]).generate_state(1, np.uint64)[0] >> 1)
 
 
 def dataset_batches(ds: EpisodeDataset, batch: int, seed: int, device: str = "cpu") -> BatchSampler:
@@ -80,7 +100,10 @@ def dataset_batches(ds: EpisodeDataset, batch: int, seed: int, device: str = "cp
 
 def make_optimizer(model: DevaModel, stage, steps: int):
     """(params, AdamW, LambdaLR) for a phase of ``steps`` steps (``decay_end`` 0 = the phase's end)."""
+    from deva_bench.models.deva.distributed import reshard
+
     tc = model.cfg.train
+    reshard(model)          # a sharded model's optimizer holds the shards
     params = model.set_stage(stage)
     if not params:
         raise UsageError(f"phase {stage!r} of config {model.cfg.name!r} has nothing to train")
@@ -91,16 +114,23 @@ def make_optimizer(model: DevaModel, stage, steps: int):
     return params, opt, sched
 
 
-def train(model: DevaModel, batches: Callable[[int], Batch], stage, steps: int, seed: int = 0,
-          log: Callable[[int, dict], None] | None = None, *, start: int = 0, optimizer=None,
-          on_step: Callable[[int, object, object], None] | None = None, desc: str | None = None) -> list[dict]:
+def train(model: DevaModel, batches: Callable[[int], Batch | list[tuple[int, Batch]]], stage, steps: int,
+          seed: int = 0, log: Callable[[int, dict], None] | None = None, *, start: int = 0, optimizer=None,
+          on_step: Callable[[int, object, object], None] | None = None, desc: str | None = None,
+          dist=None) -> list[dict]:
     """Run optimiser steps ``start`` .. ``steps - 1`` of ``stage`` (``"tokenizer"``, 1 or 2);
-    ``batches(step)`` gives each step's Batch. ``optimizer``: a (params, opt, sched) to continue
-    (resume); ``on_step(step, opt, sched)`` runs after every step (checkpointing).
+    ``batches(step)`` gives each step's Batch, or this process's micro-batches as (index, Batch)
+    pairs (:class:`BatchSampler`): their gradients are averaged (accumulation; over the processes
+    too when ``dist`` is active, FSDP's reduce), then clipped to ``train.grad_clip`` and applied.
+    ``optimizer``: a (params, opt, sched) to continue (resume); ``on_step(step, opt, sched)`` runs
+    after every step (checkpointing).
 
-    Returns one dict of loss values per step run."""
+    Returns one dict of loss values per step run (the global batch's mean)."""
     from tqdm import tqdm
 
+    from deva_bench.models.deva.distributed import Dist, local_norm
+
+    d = dist or Dist()
     tc = model.cfg.train
     if optimizer is None:
         torch.manual_seed(seed)
@@ -113,26 +143,33 @@ def train(model: DevaModel, batches: Callable[[int], Batch], stage, steps: int, 
     autocast = (torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" and torch.cuda.is_bf16_supported()
                 else contextlib.nullcontext())
     history = []
-    bar = tqdm(total=steps, initial=start, desc=desc or f"stage {stage}", disable=None, leave=False,
-               file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(total=steps, initial=start, desc=desc or f"stage {stage}", disable=None if d.main else True,
+               leave=False, file=sys.stderr, dynamic_ncols=True)
     try:
         for step in range(start, steps):
             t0 = time.perf_counter()
-            batch = batches(step)
-            with autocast:
-                losses = model.losses(batch, stage)
-            if not torch.isfinite(losses["total"]):
-                bad = ", ".join(k for k, v in losses.items() if not torch.isfinite(v))
-                raise DevaError(f"phase {stage} step {step}: the loss is not finite ({bad}); check the episodes' "
-                                "targets and the learning rate")
+            micro = batches(step)
+            if isinstance(micro, Batch):
+                micro = [(0, micro)]
             opt.zero_grad(set_to_none=True)
-            losses["total"].backward()
+            sums: dict[str, float] = {}
+            for j, batch in micro:
+                g = torch.Generator(device=dev).manual_seed(noise_seed(seed, stage, step, j))
+                with autocast:
+                    losses = model.losses(batch, stage, generator=g)
+                (losses["total"] / len(micro)).backward()
+                for k, v in losses.items():
+                    sums[k] = sums.get(k, 0.0) + float(v.detach()) / len(micro)
+            rec = d.mean(sums)
+            bad = [k for k, v in rec.items() if not np.isfinite(v)]
+            if bad:
+                raise DevaError(f"phase {stage} step {step}: the loss is not finite ({', '.join(bad)}); check the "
+                                "episodes' targets and the learning rate")
             gnorm = torch.nn.utils.clip_grad_norm_(params, tc.grad_clip)
             lr = opt.param_groups[0]["lr"]          # the rate this step used
             opt.step()
             sched.step()
-            rec = {k: float(v.detach()) for k, v in losses.items()}
-            rec.update(step=step, grad_norm=float(gnorm), lr=lr, seconds=time.perf_counter() - t0)
+            rec.update(step=step, grad_norm=local_norm(gnorm), lr=lr, seconds=time.perf_counter() - t0)
             history.append(rec)
             bar.update(1)
             bar.set_postfix_str(f"loss {rec['total']:.4f}")
@@ -148,14 +185,16 @@ def train(model: DevaModel, batches: Callable[[int], Batch], stage, steps: int, 
 
 # -- resume state ------------------------------------------------------------------------------------
 def save_train_state(out: Path, phase, step: int, model: DevaModel, opt, sched, sampler: BatchSampler,
-                     meta: dict, stats: dict) -> None:
+                     meta: dict, stats: dict, *, weights: dict | None = None, optim_state: dict | None = None) -> None:
     """The resume state of ``step``: ``resume-<phase>-<step>.weights/.optimizer.safetensors`` (weights;
     AdamW moments and the torch RNG), then ``train_state.json`` naming them (step, scheduler, param
-    groups, the batch sampler's RNG, meta, stats): the JSON is the commit point, so a kill at any
-    moment leaves the previous consistent state. No pickle."""
+    groups, the data position -- the batch sampler's RNG and its global batch: batch, accumulate,
+    processes --, meta, stats): the JSON is the commit point, so a kill at any moment leaves the
+    previous consistent state. No pickle. ``weights`` / ``optim_state``: full states gathered from
+    a sharded model (:mod:`~deva_bench.models.deva.distributed`), in the one-process layout."""
     from safetensors.torch import save_file
 
-    sd = opt.state_dict()
+    sd = optim_state if optim_state is not None else opt.state_dict()
     tensors, scalars = {"rng.torch": torch.get_rng_state()}, {}
     for pid, st in sd["state"].items():
         for k, v in st.items():
@@ -165,14 +204,18 @@ def save_train_state(out: Path, phase, step: int, model: DevaModel, opt, sched, 
                 scalars[f"{pid}.{k}"] = v
     tag = f"resume-{phase}-{step}"
     files = {"weights": f"{tag}.weights.safetensors", "optimizer": f"{tag}.optimizer.safetensors"}
-    weights = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
+    if weights is None:
+        weights = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
     for name, data in (("weights", weights), ("optimizer", tensors)):
         tmp = out / (files[name] + ".tmp")
         save_file(data, str(tmp), metadata={"step": str(step)})
         tmp.replace(out / files[name])
     write_json(out / STATE, {"phase": phase, "step": step, "files": files, "param_groups": sd["param_groups"],
                              "scalars": scalars, "scheduler": sched.state_dict(),
-                             "numpy_rng": sampler.rng.bit_generator.state, "meta": meta, "stats": stats})
+                             "numpy_rng": sampler.rng.bit_generator.state,
+                             "batch": {"batch": sampler.batch, "accumulate": sampler.accumulate,
+                                       "processes": sampler.world, "global": sampler.global_batch},
+                             "meta": meta, "stats": stats})
     for f in out.glob("resume-*.safetensors"):
         if f.name not in files.values():
             f.unlink(missing_ok=True)
@@ -185,9 +228,19 @@ def read_train_state(out: Path) -> dict:
         raise UsageError(f"--resume {out}: unreadable {STATE} ({e})") from None
 
 
-def load_train_state(out: Path, opt, sched, sampler: BatchSampler) -> int:
-    """Restore the optimizer, scheduler and RNG states of :func:`save_train_state`; returns the next step."""
+def saved_global_batch(doc: dict, batch: int) -> dict:
+    """The resume state's global batch (batch, accumulate, processes, global); a state written
+    before accumulation existed: ``batch`` (the config's), accumulate 1, one process."""
+    return doc.get("batch") or {"batch": batch, "accumulate": 1, "processes": 1, "global": batch}
+
+
+def load_train_state(out: Path, opt, sched, sampler: BatchSampler, *, model=None, params=None, dist=None) -> int:
+    """Restore the optimizer, scheduler and RNG states of :func:`save_train_state`; returns the next
+    step. With an active ``dist`` the one-process optimizer state is spread over the shards of
+    ``model`` (``params``: the optimizer's parameters, in order)."""
     from safetensors.torch import load_file
+
+    from deva_bench.models.deva.distributed import Dist, load_optimizer_state
 
     doc = read_train_state(out)
     try:
@@ -203,8 +256,9 @@ def load_train_state(out: Path, opt, sched, sampler: BatchSampler) -> int:
         pid, key = name.split(".", 1)
         state.setdefault(int(pid), {})[key] = v
     try:
-        opt.load_state_dict({"state": state, "param_groups": doc["param_groups"]})
-    except (ValueError, KeyError) as e:
+        load_optimizer_state(model, opt, params, {"state": state, "param_groups": doc["param_groups"]},
+                             dist or Dist())
+    except (ValueError, KeyError, IndexError) as e:
         raise UsageError(f"--resume {out}: optimizer state does not fit the model ({e})") from None
     sched.load_state_dict(doc["scheduler"])
     torch.set_rng_state(tensors["rng.torch"])
@@ -264,6 +318,8 @@ def plot_history(history: list[dict], path: Path) -> Path | None:
 def heldout(model: DevaModel, ds: EpisodeDataset, indices: list[int], stage, n: int = 8, device: str = "cpu") -> dict:
     """Losses on ``n`` held-out samples with fixed noise; with a video expert also the MSE of its
     sampled future latents and of copying the current frame's latent (the baseline to beat)."""
+    from deva_bench.models.deva.distributed import reshard
+
     if not indices:
         return {}
     pick = [indices[int(i)] for i in np.linspace(0, len(indices) - 1, min(n, len(indices))).round()]
@@ -277,6 +333,7 @@ def heldout(model: DevaModel, ds: EpisodeDataset, indices: list[int], stage, n: 
         pred = model.sample_video(batch.frames[:, 0], batch.instructions, generator=g)
         res["video_mse"] = float(((pred - target) ** 2).mean())
         res["copy_mse"] = float(((cond.expand_as(target) - target) ** 2).mean())
+    reshard(model)
     return {k: round(v, 6) for k, v in res.items()}
 
 
@@ -291,7 +348,6 @@ def _describe_heldout(res: dict, n_episodes: int) -> str:
     return line
 
 
-# -- the job behind `deva-bench train deva` ------------------------------------------------------------
 DATASET_KEYS = ("action.action_dim", "action.state_dim", "cameras", "layout", "image_size")
 
 
@@ -400,21 +456,116 @@ def _resume_from(out: Path, stage: int, device: str):
     return model, doc["stats"], doc["meta"]
 
 
+# -- periodic evaluation through the harness ----------------------------------------------------------
+def eval_command(suite: str, checkpoint: Path, run_out: Path, args=None) -> list[str]:
+    """The ``deva-bench run`` command line that evaluates ``checkpoint`` on ``suite`` into ``run_out``."""
+    return [sys.executable, "-m", "deva_bench", "run", suite, "--policy", "deva", "--policy-arg",
+            f"checkpoint={checkpoint}", "--out", str(run_out), "--no-progress", *(args or [])]
+
+
+def check_eval(suite: str | None, every: int | None, args=None) -> None:
+    """UsageError unless the evaluation options make a valid ``deva-bench run`` (before anything is written)."""
+    if not every and not suite and not args:
+        return
+    if not every or every < 1 or not suite:
+        raise UsageError("periodic evaluation needs both --eval-every N (N >= 1) and --eval SUITE")
+    from deva_bench.commands.parser import build_parser
+    from deva_bench.protocol import resolve_suites
+
+    resolve_suites(suite)       # an unknown suite is a UsageError naming the valid ones
+    bad = [a for a in (args or []) if a.split("=", 1)[0] in ("--policy", "--policy-arg", "--out", "--resume")]
+    if bad:
+        raise UsageError(f"--eval-arg {bad[0]}: the training sets the policy, its checkpoint and --out itself")
+    import contextlib as _c
+    import io
+
+    err = io.StringIO()
+    try:
+        with _c.redirect_stderr(err):
+            build_parser().parse_args(eval_command(suite, Path("x"), Path("y"), args)[3:])
+    except SystemExit:
+        raise UsageError(f"--eval-arg {' '.join(args or [])}: not valid for deva-bench run "
+                         f"({err.getvalue().strip().splitlines()[-1] if err.getvalue().strip() else 'bad arguments'})"
+                         ) from None
+
+
+def launch_eval(out: Path, step: int, model: DevaModel, state: dict, stats: dict, meta: dict, suite: str,
+                args=None):
+    """Snapshot ``state`` as checkpoint ``out/eval/step-<step>`` and start ``deva-bench run`` on it in
+    the background (its output in ``run.log`` beside it); returns (record, process)."""
+    import subprocess
+
+    from deva_bench.models.deva.checkpoint import save_checkpoint
+
+    snap = out / "eval" / f"step-{step + 1}"
+    save_checkpoint(snap, model, stats, {**meta, "eval_of": str(out), "eval_step": step + 1}, state=state)
+    run_out = snap / "run"
+    log = open(snap / "run.log", "w")
+    proc = subprocess.Popen(eval_command(suite, snap.resolve(), run_out.resolve(), args), stdout=log,
+                            stderr=subprocess.STDOUT, cwd=Path.cwd())
+    log.close()
+    return {"step": step + 1, "checkpoint": str(snap), "run": str(run_out), "suite": suite}, proc
+
+
+# -- the job behind `deva-bench train deva` ------------------------------------------------------------
+def _prepare(model: DevaModel, phase, d):
+    """The phase's model: unchanged on one process; sharded (a fresh replica of a model sharded for
+    an earlier phase) over the processes of ``d``."""
+    if not d.active:
+        return model
+    from torch.distributed.fsdp import FSDPModule
+
+    from deva_bench.models.deva.distributed import full_model_state, shard
+
+    if isinstance(model, FSDPModule):
+        fresh = DevaModel(model.cfg)
+        fresh.load_state_dict(full_model_state(model, d, everywhere=True))
+        model = fresh.to(d.device)
+    model.set_stage(phase)
+    return shard(model, d)
+
+
 def train_stage(stage: int, data: str | Path, *, config: str | None = None, init: str | None = None,
                 out: str | Path | None = None, overrides=None, steps: int | None = None,
                 batch: int | None = None, seed: int = 0, device: str = "cpu", log_every: int = 10,
-                resume: bool = False, save_every: int | None = None, stop_after: int | None = None) -> Path:
+                resume: bool = False, save_every: int | None = None, stop_after: int | None = None,
+                accumulate: int | None = None, eval_every: int | None = None, eval_suite: str | None = None,
+                eval_args=None) -> Path:
     """Train ``stage`` (1 or 2) on the npz episodes in ``data``; write and return the checkpoint dir.
 
     Default ``out``: ``checkpoints/deva_<config>_stage<N>``. Progress lines go to stdout.
     ``resume``: continue the unfinished training in ``out``. ``stop_after``: stop (as if killed)
-    after that many steps of this call, leaving a resumable checkpoint (tests)."""
-    from deva_bench.models.deva.checkpoint import save_checkpoint
+    after that many steps of this call, leaving a resumable checkpoint (tests). ``batch`` is the
+    micro-batch of one process; a step averages ``accumulate`` of them on each of the torchrun
+    processes (``WORLD_SIZE``; FSDP, :mod:`~deva_bench.models.deva.distributed`): the global batch is
+    batch x accumulate x processes. ``eval_every`` / ``eval_suite`` / ``eval_args``: every N steps of
+    the stage, snapshot the weights and run ``deva-bench run SUITE`` on them in the background."""
+    from deva_bench.models.deva import distributed as D
 
     data = Path(data)
     if not data.is_dir():
         raise UsageError(f"--data {data}: not a directory of episode .npz files")
+    if accumulate is not None and accumulate < 1:
+        raise UsageError(f"--accumulate {accumulate}: must be >= 1")
+    check_eval(eval_suite, eval_every, eval_args)
     out = Path(out or f"checkpoints/deva_{config or 'tiny'}_stage{stage}")
+    d = D.init_from_env(device)
+    try:
+        return _train_stage(stage, data, out, d, config=config, init=init, overrides=overrides, steps=steps,
+                            batch=batch, seed=seed, log_every=log_every, resume=resume, save_every=save_every,
+                            stop_after=stop_after, accumulate=accumulate, eval_every=eval_every,
+                            eval_suite=eval_suite, eval_args=eval_args)
+    finally:
+        D.close(d)
+
+
+def _train_stage(stage, data, out, d, *, config, init, overrides, steps, batch, seed, log_every, resume,
+                 save_every, stop_after, accumulate, eval_every, eval_suite, eval_args) -> Path:
+    from deva_bench.models.deva import distributed as D
+    from deva_bench.models.deva.checkpoint import save_checkpoint
+
+    device = d.device
+    say = print if d.main else (lambda *a, **k: None)
     if resume:
         if init or overrides or config:
             raise UsageError("--resume continues the run in --out with its own config: drop --init/--config/--set")
@@ -431,6 +582,18 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
         tc = dataclasses.replace(tc, steps=steps or tc.steps, batch=batch or tc.batch,
                                  save_every=tc.save_every if save_every is None else save_every)
         cfg = model.cfg = dataclasses.replace(cfg, train=tc)
+    if resume:      # the data position is a global batch: keep it, whatever the process count
+        saved = saved_global_batch(read_train_state(out), tc.batch)
+        if accumulate is None:
+            accumulate, rest = divmod(saved["global"], tc.batch * d.world)
+            if rest or accumulate < 1:
+                raise UsageError(f"--resume: the run's global batch is {saved['global']} (batch {saved['batch']} x "
+                                 f"accumulate {saved['accumulate']} x {saved['processes']} process(es)); batch "
+                                 f"{tc.batch} on {d.world} process(es) cannot make it: pass --batch/--accumulate")
+        if tc.batch * accumulate * d.world != saved["global"]:
+            raise UsageError(f"--resume: the run's global batch is {saved['global']}, batch {tc.batch} x accumulate "
+                             f"{accumulate} x {d.world} process(es) is {tc.batch * accumulate * d.world}")
+    accumulate = accumulate or 1
     if stage == 1 and not cfg.has_video:
         raise UsageError(f"variant {cfg.variant!r} has no video expert: train it with --stage 2 only")
     ds = _dataset_for(cfg, data)
@@ -439,11 +602,13 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
     _check_targets(cfg, ds, stage)
     train_idx, val_idx = ds.split(tc.val_fraction, seed)
     n_val = len({ds.index[i][0] for i in val_idx})
-    print(f"deva train stage {stage}: config {cfg.name} ({', '.join(f'{k}={v}' for k, v in cfg.summary().items())}), "
-          f"{len(ds.episodes)} episodes ({n_val} held out), {len(train_idx)} training samples, "
-          f"cameras {list(cfg.cameras)} ({cfg.layout}), action {cfg.action.action_dim}, state {cfg.action.state_dim}, "
-          f"affordance={'yes' if ds.has_affordance else 'no'}, depth={'yes' if ds.has_depth else 'no'}, "
-          f"{tc.steps} steps x batch {tc.batch}")
+    gb = tc.batch * accumulate * d.world
+    say(f"deva train stage {stage}: config {cfg.name} ({', '.join(f'{k}={v}' for k, v in cfg.summary().items())}), "
+        f"{len(ds.episodes)} episodes ({n_val} held out), {len(train_idx)} training samples, "
+        f"cameras {list(cfg.cameras)} ({cfg.layout}), action {cfg.action.action_dim}, state {cfg.action.state_dim}, "
+        f"affordance={'yes' if ds.has_affordance else 'no'}, depth={'yes' if ds.has_depth else 'no'}, "
+        f"{tc.steps} steps x batch {tc.batch}"
+        + (f" x accumulate {accumulate} x {d.world} process(es) = global batch {gb}" if gb != tc.batch else ""))
 
     trainable_tok = getattr(model.tokenizer, "trainable", False) and cfg.tokenizer.steps > 0
     tokenizer_done = "steps" in meta.get("tokenizer", {}) or bool(meta.get("stages_done"))
@@ -452,24 +617,30 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
     progress = meta.get("progress") or {}
     history = read_history(out) if resume else []
     budget, last_plot = [stop_after], [time.perf_counter()]
-    out.mkdir(parents=True, exist_ok=True)
+    evals, procs = list(meta.get("evals", [])), []
+    if d.main:
+        out.mkdir(parents=True, exist_ok=True)
+    d.barrier()
 
     for phase, n_steps in phases:
         key = "tokenizer" if phase == "tokenizer" else f"stage{phase}"
         if key in progress.get("phases_done", []):
             continue
-        sampler = BatchSampler(ds, train_idx, tc.batch, seed + (7 if phase == "tokenizer" else 0), device)
+        model = _prepare(model, phase, d)
+        sampler = BatchSampler(ds, train_idx, tc.batch, seed + (7 if phase == "tokenizer" else 0), device,
+                               accumulate=accumulate, world=d.world, rank=d.rank)
         optimizer = None
         start = 0
         if resume and progress.get("phase") == key:
             torch.manual_seed(seed)
             optimizer = make_optimizer(model, phase, n_steps)
-            start = load_train_state(out, optimizer[1], optimizer[2], sampler)
+            start = load_train_state(out, optimizer[1], optimizer[2], sampler, model=model, params=optimizer[0],
+                                     dist=d)
             history = [r for r in history if r.get("phase") != key or r["step"] < start]
-            print(f"resuming {key} at step {start} of {n_steps}")
+            say(f"resuming {key} at step {start} of {n_steps}")
         else:   # the same held-out samples before training: what an untrained decoder / expert scores
             meta = {**meta, key: {"heldout_start": heldout(model, ds, val_idx, phase, device=device)}}
-            print(_describe_heldout(meta[key]["heldout_start"], n_val).replace("held-out", "held-out at start", 1))
+            say(_describe_heldout(meta[key]["heldout_start"], n_val).replace("held-out", "held-out at start", 1))
         t_phase = time.perf_counter()
 
         def log(step, rec, key=key, n_steps=n_steps):
@@ -478,51 +649,80 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
             if step % log_every == 0 or step == n_steps - 1:
                 terms = " ".join(f"{k}={rec[k]:.4f}" for k in LOG_TERMS if k in rec)
                 label = "tokenizer step" if key == "tokenizer" else "step"
-                print(f"{label} {step:5d} {terms} lr={rec['lr']:.2e} ({rec['seconds']:.2f}s)", flush=True)
+                say(f"{label} {step:5d} {terms} lr={rec['lr']:.2e} ({rec['seconds']:.2f}s)", flush=True)
 
-        def on_step(step, opt, sched, key=key, n_steps=n_steps, sampler=sampler):
+        def on_step(step, opt, sched, key=key, n_steps=n_steps, sampler=sampler, phase=phase):
             last = step == n_steps - 1
             every = tc.save_every
             stopping = budget[0] is not None and budget[0] <= 1
             if budget[0] is not None:
                 budget[0] -= 1
-            if not last and (stopping or (every and (step + 1) % every == 0)):
-                now = {**meta, "progress": {"stage": stage, "phase": key, "step": step,
-                                            "phases_done": progress.get("phases_done", [])}}
-                write_history(out, history)
-                save_checkpoint(out, model, ds.stats(), now)        # for inspection; resume reads the state below
-                save_train_state(out, key, step, model, opt, sched, sampler, now, ds.stats())
-                if stopping or time.perf_counter() - last_plot[0] > 30:
-                    plot_history(history, out / PLOT)
-                    last_plot[0] = time.perf_counter()
+            evaluate = eval_every and phase != "tokenizer" and (step + 1) % eval_every == 0
+            saving = not last and (stopping or (every and (step + 1) % every == 0))
+            if saving or evaluate:
+                weights = D.full_model_state(model, d)          # collective: every rank
+            if evaluate and d.main:
+                rec, proc = launch_eval(out, step, model, weights, ds.stats(), meta, eval_suite, eval_args)
+                evals.append(rec)
+                procs.append((rec, proc))
+                say(f"evaluating step {step + 1} on {eval_suite} in the background: {rec['run']}")
+            if saving:
+                optim_state = D.full_optimizer_state(model, opt, opt.param_groups[0]["params"], d)
+                now = {**meta, "evals": evals, "progress": {"stage": stage, "phase": key, "step": step,
+                                                            "phases_done": progress.get("phases_done", [])}}
+                if d.main:
+                    write_history(out, history)
+                    save_checkpoint(out, model, ds.stats(), now, state=weights)   # for inspection
+                    save_train_state(out, key, step, model, opt, sched, sampler, now, ds.stats(), weights=weights,
+                                     optim_state=optim_state)
+                    if stopping or time.perf_counter() - last_plot[0] > 30:
+                        plot_history(history, out / PLOT)
+                        last_plot[0] = time.perf_counter()
+                d.barrier()
             if stopping and not last:
                 raise _Stopped(step)
 
         try:
             hist = train(model, sampler, phase, n_steps, seed=seed, log=log, start=start, optimizer=optimizer,
-                         on_step=on_step, desc=key)
+                         on_step=on_step, desc=key, dist=d)
         except _Stopped as s:
-            print(f"stopped after step {s.step}: resume with --resume --out {out}")
+            say(f"stopped after step {s.step}: resume with --resume --out {out}")
+            _wait_evals(procs)
             return out
         res = heldout(model, ds, val_idx, phase, device=device)
-        print(_describe_heldout(res, n_val))
+        say(_describe_heldout(res, n_val))
         record = {**meta.get(key, {}), "steps": n_steps, "batch": tc.batch, "seed": seed, "data": str(data),
                   "seconds": round(time.perf_counter() - t_phase, 2),
                   "first_loss": next((r["total"] for r in history if r.get("phase") == key), None),
                   "last_loss": hist[-1]["total"] if hist else None, "heldout": res, "heldout_episodes": n_val}
+        if gb != tc.batch:
+            record.update(accumulate=accumulate, processes=d.world, global_batch=gb)
         meta = {**meta, key: record}
         progress = {"stage": stage, "phase": None, "step": -1,
                     "phases_done": [*progress.get("phases_done", []), key]}
         resume = False
     meta.pop("progress", None)
+    _wait_evals(procs)
     meta = {**meta, "variant": cfg.summary(), "stages_done": sorted(set(meta.get("stages_done", [])) | {stage})}
-    write_history(out, history)
-    save_checkpoint(out, model, ds.stats(), meta)
-    for f in [out / STATE, *out.glob("resume-*.safetensors")]:     # finished: nothing to resume
-        f.unlink(missing_ok=True)
-    plot_history(history, out / PLOT)
-    print(f"wrote {out} ({json.dumps(meta[f'stage{stage}'])})")
+    if evals:
+        meta["evals"] = evals
+    weights = D.full_model_state(model, d)
+    if d.main:
+        write_history(out, history)
+        save_checkpoint(out, model, ds.stats(), meta, state=weights)
+        for f in [out / STATE, *out.glob("resume-*.safetensors")]:     # finished: nothing to resume
+            f.unlink(missing_ok=True)
+        plot_history(history, out / PLOT)
+    d.barrier()
+    say(f"wrote {out} ({json.dumps(meta[f'stage{stage}'])})")
     return out
+
+
+def _wait_evals(procs) -> None:
+    """Wait for the background evaluations; each record gets its exit status."""
+    for rec, proc in procs:
+        rec["returncode"] = proc.wait()
+    procs.clear()
 
 
 class _Stopped(Exception):
