@@ -47,14 +47,17 @@ def test_paper_parameter_counts_match_the_paper_table_exactly_or_by_the_document
     for k, ref in PAPER.items():
         assert counts[k] - ref == DIFFERENCE[k], (k, counts[k], ref, counts[k] - ref)
         assert (counts[k] == ref) or WHY[k]
-    assert DIFFERENCE["video DiT"] == -(1 * 2 * 2 * 2048)                 # the padding-mask channel
+    assert DIFFERENCE["video DiT"] == 0                                    # cosmos_predict2 layout: exact
+    import dataclasses
+    deva_layout = dataclasses.replace(paper(), video=dataclasses.replace(paper().video, input_layout="deva"))
+    assert counts["video DiT"] - count_parameters(deva_layout)["video DiT"] == 1 * 2 * 2 * 2048  # padding mask
     assert DIFFERENCE["depth"] - DIFFERENCE["affordance"] == 33            # our validity output channel
     assert PAPER["affordance"] - PAPER["depth"] == 8 * (1024 * 512 + 512)  # the paper's heads differ by FiLM only
     assert PAPER["fusion"] == 2561 * 2048
     from deva_bench.bench.deva import bench_deva_params
 
     rows = bench_deva_params()       # `deva-bench bench --mode deva-params`
-    assert rows["video DiT"]["diff"] == -8192 and "padding-mask" in rows["video DiT"]["why"]
+    assert rows["video DiT"]["diff"] == 0 and rows["video DiT"]["why"] == ""
 
 
 def test_paper_settings_per_suite_cite_the_appendix_tables():

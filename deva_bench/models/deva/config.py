@@ -24,15 +24,25 @@ from deva_bench.errors import UsageError
 
 @dataclass(frozen=True)
 class TokenizerConfig:
-    """The video tokenizer (VAE). ``kind``: "tiny" (trainable conv autoencoder) or "jit" (a local
-    Cosmos-style tokenizer: ``encoder.jit`` / ``decoder.jit`` in ``path``, frozen)."""
+    """The video tokenizer (VAE). ``kind``: "tiny" (trainable conv autoencoder), "jit" (a local
+    Cosmos-style tokenizer: ``encoder.jit`` / ``decoder.jit`` in ``path``, frozen) or "wan2pt1"
+    (the Wan2.1 VAE that Cosmos-Predict2 uses, from its checkpoint file ``path``, frozen; causal
+    4x in time: 1 + 4k frames -> 1 + k latent frames)."""
 
     kind: str = "tiny"
     path: str = ""
     latent_channels: int = 4
     spatial_factor: int = 8          # pixels per latent cell
-    hidden: int = 32                 # tiny VAE width
+    hidden: int = 32                 # tiny VAE width; wan2pt1: the base width (96 in the release)
     steps: int = 300                 # tiny VAE: reconstruction steps before stage 1 (then frozen)
+
+    @property
+    def temporal_factor(self) -> int:
+        """Frames per latent frame after the first: 4 for ``wan2pt1``, else 1 (frames one by one)."""
+        return TOKENIZER_KINDS.get(self.kind, 1)
+
+
+TOKENIZER_KINDS = {"tiny": 1, "jit": 1, "wan2pt1": 4}     # kind -> temporal factor
 
 
 @dataclass(frozen=True)
@@ -50,7 +60,16 @@ class TextConfig:
 
 @dataclass(frozen=True)
 class VideoConfig:
-    """Video expert: a latent DiT (Cosmos-Predict2 style: self-attn, cross-attn to text, MLP, adaLN-LoRA)."""
+    """Video expert: a latent DiT (Cosmos-Predict2 style: self-attn, cross-attn to text, MLP, adaLN-LoRA).
+
+    ``input_layout``: "deva" (latents + condition-mask channel, one noise embedding per sample,
+    interleaved RoPE pairs, tanh GELU) or "cosmos_predict2" (the released Cosmos-Predict2
+    Video2World network: + the padding-mask channel, a noise embedding per latent frame with the
+    clean current frame at ``sigma_conditional``, RoPE in rotate-half layout scaled by
+    ``rope_extrapolation`` (t, h, w), exact GELU; loads its checkpoint, see ``cosmos_load``).
+    ``noise``: "edm" (EDM preconditioning, ``sigma_data``) or "cosmos_rf" (Cosmos-Predict2's
+    rectified-flow scaling: t = sigma / (1 + sigma), sigma_data 1, the noise embedding reads t;
+    training sigma times sqrt(latent frames))."""
 
     dim: int = 64
     blocks: int = 8
@@ -65,6 +84,14 @@ class VideoConfig:
     sigma_min: float = 0.002
     sigma_max: float = 80.0
     rho: float = 7.0
+    input_layout: str = "deva"       # deva | cosmos_predict2
+    noise: str = "edm"               # edm | cosmos_rf
+    sigma_conditional: float = 0.0001    # cosmos_predict2: noise level the clean current frame is embedded at
+    rope_extrapolation: tuple[float, float, float] = (1.0, 1.0, 1.0)   # cosmos_predict2 RoPE NTK ratios (t, h, w)
+
+
+INPUT_LAYOUTS = ("deva", "cosmos_predict2")
+NOISE_KINDS = ("edm", "cosmos_rf")
 
 
 @dataclass(frozen=True)
@@ -174,6 +201,12 @@ class DevaConfig:
         return self.clip_frames - 1 if self.variant == "goal_image" else self.frame_stride
 
     @property
+    def latent_clip(self) -> bool:
+        """Whether a training clip is the contiguous ``clip_frames`` frames (a tokenizer that
+        compresses time); else 1 + F frames ``predicted_stride`` apart, encoded one by one."""
+        return self.tokenizer.temporal_factor > 1
+
+    @property
     def guidance(self) -> bool:
         """Whether fusion tokens (from the enabled decoders) reach the action expert."""
         return self.variant in ("decoupled", "goal_image") and (self.affordance.enabled or self.depth.enabled)
@@ -207,6 +240,12 @@ class DevaConfig:
         if self.tokenizer.spatial_factor * self.video.patch != 16:
             raise UsageError(f"config {self.name!r}: video tokens must sit on the H/16 grid "
                              "(tokenizer.spatial_factor * video.patch == 16)")
+        tf = self.tokenizer.temporal_factor
+        if tf > 1 and (self.frame_stride != tf or self.variant == "goal_image"):
+            raise UsageError(f"config {self.name!r}: tokenizer {self.tokenizer.kind!r} compresses time {tf}x: "
+                             f"frame_stride must be {tf} (latent frames are {tf} frames apart)"
+                             + ("; variant 'goal_image' needs a per-frame tokenizer" if self.variant == "goal_image"
+                                else ""))
         if self.clip_frames != 1 + self.video.future_frames * self.frame_stride:
             raise UsageError(f"config {self.name!r}: clip_frames ({self.clip_frames}) must be 1 + "
                              f"video.future_frames * frame_stride "
@@ -218,9 +257,15 @@ class DevaConfig:
         n = f"config {self.name!r}"
         for key, value, valid in (("variant", self.variant, VARIANTS), ("video_features", self.video_features,
                                                                        VIDEO_FEATURES),
-                                  ("action_norm", self.action_norm, ("minmax", "percentile"))):
+                                  ("action_norm", self.action_norm, ("minmax", "percentile")),
+                                  ("video.input_layout", self.video.input_layout, INPUT_LAYOUTS),
+                                  ("video.noise", self.video.noise, NOISE_KINDS),
+                                  ("tokenizer.kind", self.tokenizer.kind, tuple(TOKENIZER_KINDS))):
             if value not in valid:
                 raise UsageError(f"{n}: {key} {value!r} unknown; valid: {', '.join(valid)}")
+        if self.video.noise == "cosmos_rf" and self.video.sigma_data != 1.0:
+            raise UsageError(f"{n}: video.noise 'cosmos_rf' needs video.sigma_data 1.0 (rectified-flow scaling), "
+                             f"not {self.video.sigma_data}")
         decoders = [k for k, d in (("affordance", self.affordance), ("depth", self.depth)) if d.enabled]
         if self.variant in ("action_only", "unified") and decoders:
             why = ("has no video expert" if self.variant == "action_only"
@@ -298,7 +343,9 @@ def paper() -> DevaConfig:
     """The paper's scale for LIBERO (per-suite settings from the paper's appendix tables).
 
     Cosmos-Predict2-2B video DiT (28 blocks, width 2048, 16 heads, adaLN-LoRA 256, 16-channel
-    latents at /8), T5-11B text (1024), a 16-layer action expert whose 8 cross-attention layers
+    Wan2.1 latents at /8 in space and /4 in time; the released network's input layout and
+    rectified-flow noise conditioning, so its checkpoint loads), T5-11B text (1024), a 16-layer
+    action expert whose 8 cross-attention layers
     read the 8 decoder blocks one to one, DPT decoders with 256 channels on blocks {6,13,20,27} /
     {3,10,17,24}, both with unit loss weight (Table "Auxiliary affordance and relative-depth decoder
     settings": "the eight video blocks used across both decoders map one-to-one to the eight
@@ -311,9 +358,13 @@ def paper() -> DevaConfig:
         name="paper", image_size=(128, 256), layout="libero", sample_steps=10,
         clip_frames=25, frame_stride=4,           # 1 + (25 - 1) / 4 = 7 latent frames: 6 predicted
         video_layers=tuple(sorted(aff_blocks + depth_blocks)),     # (3, 6, 10, 13, 17, 20, 24, 27)
-        tokenizer=TokenizerConfig(kind="jit", latent_channels=16, spatial_factor=8, steps=0),
+        tokenizer=TokenizerConfig(kind="wan2pt1", latent_channels=16, spatial_factor=8, hidden=96, steps=0),
         text=TextConfig(kind="t5", dim=1024, max_tokens=512),
-        video=VideoConfig(dim=2048, blocks=28, heads=16, patch=2, adaln_lora=256, future_frames=6),
+        # Cosmos-Predict2-2B Video2World (480p, 16 fps), as cosmos-policy fine-tunes it: rectified-flow
+        # scaling (sigma_data 1), training log sigma ~ N(ln 4, 1.2), RoPE h/w extrapolation 3
+        video=VideoConfig(dim=2048, blocks=28, heads=16, patch=2, adaln_lora=256, future_frames=6,
+                          input_layout="cosmos_predict2", noise="cosmos_rf", sigma_data=1.0,
+                          p_mean=1.3862943611198906, p_std=1.2, rope_extrapolation=(1.0, 3.0, 3.0)),
         action=ActionConfig(dim=1536, layers=16, heads=12, adaln_lora=256, chunk=16, bridge_tokens=12,
                             bridge_dim=1024, action_dim=7, state_dim=8, state_token=False),
         affordance=DecoderConfig(blocks=aff_blocks, channels=256, temporal_heads=8, film=True,

@@ -16,7 +16,10 @@ This is the layout :mod:`deva_bench.datasets.npz` writes (``deva-bench record``,
 
 :class:`EpisodeDataset` tiles the cameras into the config's frame (the guidance targets through
 :func:`deva_bench.models.deva.targets.tiled_targets`, validity from NaN) and cuts training samples:
-the frame at t plus ``future_frames`` frames every ``stride`` steps, the action chunk
+the frame at t plus ``future_frames`` frames every ``stride`` steps (a per-frame tokenizer), or
+with ``contiguous`` the whole clip t .. t + future_frames * stride (a tokenizer that compresses
+time ``stride`` x: 1 + F * stride frames -> 1 + F latent frames; the paper's 25 / 33-frame clips)
+whose guidance targets stay at the latent stride (1 + F frames: t, t + stride, ...), the action chunk
 a[t : t + chunk] (padded with the last action; with ``delta_dims`` those dims relative to the
 state at t, the paper's YAM mask) and the state at t. Normalisation: ``norm`` ``minmax``
 (symmetric translation dims 0-2 for actions) or ``percentile`` (1st / 99th, actions and states).
@@ -74,11 +77,11 @@ def _check_relative_depth(path: Path, key: str, depth: np.ndarray | None) -> Non
 
 @dataclass
 class Sample:
-    frames: np.ndarray          # (1+F, H, W, 3) uint8
+    frames: np.ndarray          # (1+F, H, W, 3) uint8; contiguous: (1+F*stride, H, W, 3)
     actions: np.ndarray         # (chunk, A) normalised
     state: np.ndarray           # (S,) normalised
     instruction: str
-    affordance: np.ndarray | None   # (1+F, h, w) in [0, 1]
+    affordance: np.ndarray | None   # (1+F, h, w) in [0, 1] (latent stride)
     depth: np.ndarray | None        # (1+F, h, w) relative depth in [0, 1] (0 where invalid)
     depth_valid: np.ndarray | None  # (1+F, h, w) 1 where the target depth is defined (from NaN)
 
@@ -90,11 +93,13 @@ class EpisodeDataset:
 
     def __init__(self, directory: Path, cameras: tuple[str, ...], layout: str, size: tuple[int, int],
                  future_frames: int, stride: int, chunk: int, norm: str = "minmax",
-                 delta_dims: list[int] | tuple[int, ...] = (), target_size: tuple[int, int] | None = None):
+                 delta_dims: list[int] | tuple[int, ...] = (), target_size: tuple[int, int] | None = None,
+                 contiguous: bool = False):
         files = sorted(f for f in Path(directory).glob("*.npz") if not f.name.endswith(".tmp.npz"))
         if not files:
             raise UsageError(f"no episodes (*.npz) in {directory}; see docs/deva.md for the format")
         self.future, self.stride, self.chunk, self.delta_dims = future_frames, stride, chunk, list(delta_dims)
+        self.contiguous = contiguous
         self.episodes = []
         for f in files:
             ep = read_episode(f, cameras)
@@ -144,14 +149,15 @@ class EpisodeDataset:
         e, t = self.index[i]
         ep = self.episodes[e]
         n = len(ep["actions"])
-        times = [min(t + k * self.stride, n - 1) for k in range(self.future + 1)]
+        times = [min(t + k * self.stride, n - 1) for k in range(self.future + 1)]      # latent stride
+        clip = [min(t + k, n - 1) for k in range(self.future * self.stride + 1)] if self.contiguous else times
         acts = ep["actions"][[min(t + k, n - 1) for k in range(self.chunk)]].astype(np.float64)
         if self.delta_dims:
             acts[:, self.delta_dims] -= ep["state"][t][self.delta_dims]
         aff = ep["affordance"][times] if self.has_affordance else None
         depth = ep["depth"][times] if self.has_depth else None
         valid = ep["depth_valid"][times] if self.has_depth else None
-        return Sample(frames=ep["frames"][times], actions=self.action_norm.normalize(acts),
+        return Sample(frames=ep["frames"][clip], actions=self.action_norm.normalize(acts),
                       state=self.state_norm.normalize(ep["state"][t]), instruction=ep["instruction"],
                       affordance=aff, depth=depth, depth_valid=valid)
 

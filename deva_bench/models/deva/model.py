@@ -23,6 +23,7 @@ from deva_bench.models.deva.action_dit import ActionDiT, UnifiedActionHead
 from deva_bench.models.deva.config import DevaConfig
 from deva_bench.models.deva.dpt import DPTDecoder
 from deva_bench.models.deva.layers import Mlp
+from deva_bench.models.deva.noise import denoising_loss
 from deva_bench.models.deva.text import build_text_encoder
 from deva_bench.models.deva.tokenizer import build_tokenizer
 from deva_bench.models.deva.video_dit import VideoDiT
@@ -188,7 +189,7 @@ class DevaModel(nn.Module):
             out["total"] = w.w_action * out["action"]
             return out
         frozen = stage == 2 and cfg.freeze_video
-        sigma = (torch.randn(b, device=dev, generator=generator) * cfg.video.p_std + cfg.video.p_mean).exp()
+        sigma = self.video.noise.training_sigma(b, 1 + target.shape[2], dev, generator)
         noise = torch.randn(target.shape, device=dev, generator=generator)
         unified = cfg.variant == "unified" and stage == 2
         extra = self.action.embed(noisy_a, t, batch.state) if unified else None
@@ -196,7 +197,7 @@ class DevaModel(nn.Module):
             denoised, feats, grid, act_h = self.video(target + sigma[:, None, None, None, None] * noise, cond, sigma,
                                                       text, mask, extra)
         if not frozen:
-            out["video"] = L.edm_loss(denoised, target, sigma, cfg.video.sigma_data)
+            out["video"] = denoising_loss(self.video.noise, denoised, target, sigma)
         aff_out, dep_out, fused = self.guidance(feats, grid, pooled, head=not frozen)
         if aff_out is not None and batch.affordance is not None:
             out["affordance"] = L.affordance_loss(aff_out[:, :, 0], batch.affordance, sigma, w.aff_pos_weight)
@@ -220,6 +221,13 @@ class DevaModel(nn.Module):
         return out
 
     # -- inference ---------------------------------------------------------------------------------
+    def decode_future(self, cond: torch.Tensor, future: torch.Tensor) -> torch.Tensor:
+        """Frames of the future latents. A causal video tokenizer decodes them after the current
+        frame's latent (1 + F latents -> 1 + 4F frames) and drops the current frame."""
+        if self.cfg.latent_clip:
+            return self.tokenizer.decode(torch.cat([cond, future.to(cond.dtype)], dim=2))[:, 1:]
+        return self.tokenizer.decode(future)
+
     def sigmas(self, n: int) -> torch.Tensor:
         v = self.cfg.video
         i = torch.arange(n, dtype=torch.float64) / max(n - 1, 1)
@@ -296,6 +304,6 @@ class DevaModel(nn.Module):
             cross = self.cross_features(feats, cond)
             for i in range(n):
                 a = a + (ts[i + 1] - ts[i]) * self.action(a, ts[i].expand(b), state, cross, text, mask, fused)
-        return {"actions": a, "frames": self.tokenizer.decode(x),
+        return {"actions": a, "frames": self.decode_future(cond, x),
                 "affordance": None if aff_out is None else torch.sigmoid(aff_out[:, :, 0]),
                 "depth": None if dep_out is None else torch.sigmoid(dep_out[:, :, 0])}

@@ -20,11 +20,10 @@ PAPER = {"video DiT": 1_956_413_440, "action head": 563_865_614, "affordance": 1
          "fusion": 5_244_928}
 
 # ours - paper for the `paper` (LIBERO) config, and why.
-DIFFERENCE = {"video DiT": -8_192, "action head": -3_446_279, "affordance": -48_960, "depth": -48_927,
+DIFFERENCE = {"video DiT": 0, "action head": -3_446_279, "affordance": -48_960, "depth": -48_927,
               "fusion": -76_384}
 WHY = {
-    "video DiT": "Cosmos-Predict2 also concatenates a padding-mask channel to the patch embedding: "
-                 "1 channel x patch 2x2 x width 2048 = 8,192 weights (not built here yet)",
+    "video DiT": "",      # exact: the cosmos_predict2 input layout has the padding-mask channel (1 x 2 x 2 x 2048)
     "action head": "the paper gives 16 layers, 12 bridge tokens of width 1024 and ~500M (GR00T-N1.5-style); "
                    "width 1536, 12 heads, adaLN-LoRA 256 and the MLPs are this implementation's, and the "
                    "LIBERO config has no state token (the paper conditions on none)",

@@ -10,6 +10,7 @@ from torch import nn
 
 from deva_bench.errors import DevaError, UsageError
 from deva_bench.models.deva.config import TextConfig
+from deva_bench.models.deva.text_cache import CachedTextEncoder
 
 
 class TinyTextEncoder(nn.Module):
@@ -67,7 +68,7 @@ class T5TextEncoder(nn.Module):
         return out.last_hidden_state, enc.attention_mask.bool().to(dev)
 
 
-TEXT_ENCODERS = {"tiny": TinyTextEncoder, "t5": T5TextEncoder}
+TEXT_ENCODERS = {"tiny": TinyTextEncoder, "t5": T5TextEncoder, "cached": CachedTextEncoder}
 
 
 def build_text_encoder(cfg: TextConfig) -> nn.Module:

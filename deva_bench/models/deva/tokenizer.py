@@ -1,5 +1,6 @@
-"""Pluggable video tokenizers: a small trainable conv autoencoder (``tiny``) and a loader for a
-frozen Cosmos-style tokenizer from a local directory (``jit``: ``encoder.jit`` + ``decoder.jit``).
+"""Pluggable video tokenizers: a small trainable conv autoencoder (``tiny``), a loader for a
+frozen Cosmos-style tokenizer from a local directory (``jit``: ``encoder.jit`` + ``decoder.jit``)
+and the Wan2.1 VAE of Cosmos-Predict2 from its checkpoint file (``wan2pt1``, :mod:`.wan_vae`).
 
 Interface: ``encode(frames (B, T, 3, H, W) in [-1, 1]) -> latents (B, C, T, H/f, W/f)`` and
 ``decode(latents) -> frames``; ``trainable`` says whether stage 1 trains it.
@@ -13,6 +14,7 @@ from torch import nn
 
 from deva_bench.errors import UsageError
 from deva_bench.models.deva.config import TokenizerConfig
+from deva_bench.models.deva.wan_vae import Wan21Tokenizer
 
 
 class TinyVAE(nn.Module):
@@ -70,7 +72,7 @@ class JitTokenizer(nn.Module):
         return self.decoder(latents).transpose(1, 2).clamp(-1, 1)
 
 
-TOKENIZERS = {"tiny": TinyVAE, "jit": JitTokenizer}
+TOKENIZERS = {"tiny": TinyVAE, "jit": JitTokenizer, "wan2pt1": Wan21Tokenizer}
 
 
 def build_tokenizer(cfg: TokenizerConfig) -> nn.Module:
