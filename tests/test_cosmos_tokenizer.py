@@ -236,3 +236,90 @@ def test_a_4x_tokenizer_predicts_as_many_latents_as_guidance_targets(tmp_path):
                        generator=torch.Generator().manual_seed(1))
     assert out["frames"].shape[1] == cfg.predicted_frames * cfg.frame_stride        # 4 frames per latent
     assert out["affordance"].shape[1] == 1 + cfg.predicted_frames
+
+
+# -- the reference's chunked encode / decode with feature caches (wan2pt1.py), restated ------------------
+def _cached_conv(conv, x, cache):
+    """A CausalConv3d under the reference's cache rule: the last 2 input frames (topped up with the
+    previous cache's last frame) are kept; a cached prefix replaces that much zero padding."""
+    prev = cache.get(conv)
+    keep = x[:, :, -2:]
+    if keep.shape[2] < 2 and prev is not None:
+        keep = torch.cat([prev[:, :, -1:], keep], dim=2)
+    pad = list(conv.causal_pad)
+    if prev is not None and pad[4] > 0:
+        x = torch.cat([prev, x], dim=2)
+        pad[4] -= prev.shape[2]
+    cache[conv] = keep
+    return torch.nn.functional.conv3d(torch.nn.functional.pad(x, pad), conv.weight, conv.bias, conv.stride)
+
+
+def _cached(layer, x, cache):
+    from deva_bench.models.deva.wan_vae import AttentionBlock, CausalConv3d, ResidualBlock, Resample, _per_frame
+
+    if isinstance(layer, CausalConv3d):
+        return _cached_conv(layer, x, cache)
+    if isinstance(layer, ResidualBlock):
+        h = layer.shortcut(x)
+        for sub in layer.residual:
+            x = _cached_conv(sub, x, cache) if isinstance(sub, CausalConv3d) else sub(x)
+        return x + h
+    if isinstance(layer, AttentionBlock):
+        return layer(x)
+    if isinstance(layer, Resample):
+        if layer.mode == "upsample3d":
+            prev = cache.get(layer)
+            if prev is None:
+                cache[layer] = "Rep"
+            else:
+                keep = x[:, :, -2:]
+                if keep.shape[2] < 2:
+                    keep = torch.cat([torch.zeros_like(keep) if prev == "Rep" else prev[:, :, -1:], keep], dim=2)
+                tc = layer.time_conv
+                y = tc(x) if prev == "Rep" else _cached_conv(tc, x, {tc: prev})
+                cache[layer] = keep
+                b, c2, t = y.shape[:3]
+                x = y.view(b, 2, c2 // 2, t, *y.shape[3:]).permute(0, 2, 3, 1, 4, 5).reshape(b, c2 // 2, 2 * t,
+                                                                                            *y.shape[3:])
+        x = _per_frame(layer.resample, x)
+        if layer.mode == "downsample3d":
+            prev = cache.get(layer)
+            if prev is None:
+                cache[layer] = x.clone()
+            else:
+                cache[layer] = x[:, :, -1:].clone()
+                x = layer.time_conv(torch.cat([prev[:, :, -1:], x], dim=2))
+        return x
+    return layer(x)
+
+
+def _cached_seq(layers, x, cache):
+    for layer in layers:
+        x = _cached(layer, x, cache)
+    return x
+
+
+def test_one_pass_equals_the_references_chunked_cached_encode_and_decode(tmp_path):
+    """The reference encodes the first frame, then chunks of ``temporal_window`` frames, and decodes
+    one latent frame at a time, carrying feature caches; our single causal pass gives the same."""
+    from deva_bench.models.deva.wan_vae import WanVAE
+
+    torch.manual_seed(0)
+    vae = WanVAE(4, 4).eval()
+    vae.load_state_dict(write_wan_checkpoint(tmp_path / "v.safetensors", seed=2))
+    x = torch.rand(1, 3, 9, 16, 16, generator=torch.Generator().manual_seed(4)) * 2 - 1
+    enc = vae.encoder
+    with torch.no_grad():
+        cache, outs = {}, []
+        for chunk in (x[:, :, :1], x[:, :, 1:5], x[:, :, 5:9]):           # temporal_window 4
+            outs.append(_cached_seq([enc.conv1, *enc.downsamples, *enc.middle, *enc.head], chunk, cache))
+        mu = vae.conv1(torch.cat(outs, dim=2)).chunk(2, dim=1)[0]
+        ref_z = (mu - vae.mean) / vae.std
+        z = vae.encode_video(x)
+        torch.testing.assert_close(z, ref_z, rtol=1e-4, atol=1e-5)
+        dec = vae.decoder
+        zz = vae.conv2(z * vae.std + vae.mean)
+        cache, outs = {}, []
+        for i in range(zz.shape[2]):
+            outs.append(_cached_seq([dec.conv1, *dec.middle, *dec.upsamples, *dec.head], zz[:, :, i:i + 1], cache))
+        torch.testing.assert_close(vae.decode_video(z), torch.cat(outs, dim=2), rtol=1e-4, atol=1e-5)
