@@ -50,7 +50,8 @@ def official_state_dict(d, blocks, heads, rank, latent_ch, ctx, patch=2, max_hw=
                        b + f"{a}.q_norm.weight": 1 + r(hd), b + f"{a}.k_norm.weight": 1 + r(hd)})
         sd.update({b + "mlp.layer1.weight": r(4 * d, d), b + "mlp.layer2.weight": r(d, 4 * d)})
         for m in ("self_attn", "cross_attn", "mlp"):
-            sd.update({b + f"adaln_modulation_{m}.1.weight": r(rank, d), b + f"adaln_modulation_{m}.2.weight": r(3 * d, rank)})
+            sd.update({b + f"adaln_modulation_{m}.1.weight": r(rank, d),
+                       b + f"adaln_modulation_{m}.2.weight": r(3 * d, rank)})
     dim_h = hd // 6 * 2
     dim_t = hd - 2 * dim_h
     sd.update({"pos_embedder.seq": torch.arange(max(max_hw // patch, max_frames), dtype=torch.float),
@@ -63,7 +64,8 @@ def official_state_dict(d, blocks, heads, rank, latent_ch, ctx, patch=2, max_hw=
 
 def official_for(cfg, **kw):
     v = cfg.video
-    return official_state_dict(v.dim, v.blocks, v.heads, v.adaln_lora, cfg.tokenizer.latent_channels, cfg.text.dim, **kw)
+    return official_state_dict(v.dim, v.blocks, v.heads, v.adaln_lora, cfg.tokenizer.latent_channels, cfg.text.dim,
+                               **kw)
 
 
 def test_round_trip_official_layout_load_export_same_keys_and_tensors(tmp_path):

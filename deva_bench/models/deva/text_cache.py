@@ -83,7 +83,8 @@ class CachedTextEncoder(nn.Module):
         for i, text in enumerate(texts):
             emb, _ = read_cached(self.dir, text)
             if emb.shape[-1] != self.dim:
-                raise UsageError(f"cached embedding of {text!r} has width {emb.shape[-1]}, config text.dim is {self.dim}")
+                raise UsageError(f"cached embedding of {text!r} has width {emb.shape[-1]}, "
+                                 f"config text.dim is {self.dim}")
             n = min(len(emb), self.max_tokens)
             out[i, :n], mask[i, :n] = emb[:n].float(), True
         return out.to(self.anchor.device), mask.to(self.anchor.device)
