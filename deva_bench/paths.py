@@ -6,12 +6,39 @@ package), else the repository's (a source checkout or an editable install).
 """
 from __future__ import annotations
 
+import hashlib
 import os
+import tempfile
 from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 REPO_DIR = PACKAGE_DIR.parent
 PACKAGED_DATA_DIR = PACKAGE_DIR / "_data"  # only in an installed wheel
+
+
+def is_source_checkout() -> bool:
+    """True when this deva_bench runs from the repository (a checkout or an editable install);
+    False for an installed wheel, whose parent folder is site-packages, not the project."""
+    return not PACKAGED_DATA_DIR.is_dir() and (REPO_DIR / "pyproject.toml").is_file()
+
+
+def import_root() -> Path:
+    """A folder to put on another interpreter's PYTHONPATH so it imports this deva_bench and nothing
+    else: the repository, or (installed wheel) a temp folder holding one link to the package, never
+    site-packages (whose numpy, torch... would shadow that interpreter's own)."""
+    if is_source_checkout():
+        return REPO_DIR
+    tag = hashlib.sha256(str(PACKAGE_DIR).encode()).hexdigest()[:12]
+    root = Path(tempfile.gettempdir()) / f"deva-bench-import-{os.getuid()}-{tag}"
+    root.mkdir(exist_ok=True)
+    link = root / "deva_bench"
+    try:
+        link.symlink_to(PACKAGE_DIR, target_is_directory=True)
+    except FileExistsError:
+        pass
+    if link.resolve() != PACKAGE_DIR:
+        raise RuntimeError(f"{link} does not point to {PACKAGE_DIR}; remove {root}")
+    return root
 
 
 def shipped_dir(repo_path: str, packaged_name: str) -> Path:

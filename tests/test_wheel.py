@@ -49,6 +49,10 @@ def installed(tmp_path_factory):
     _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index",
           "-q", "-w", str(dist), str(src)], env=_clean_env())
     (wheel,) = dist.glob("deva_bench-*.whl")
+    # the venv lies inside some unrelated git repository (as a .venv inside a checkout does)
+    _run(["git", "init", "-q", str(base)])
+    _run(["git", "-C", str(base), "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "--allow-empty",
+          "-m", "unrelated"])
     venv = base / "venv"
     _run([sys.executable, "-m", "venv", "--without-pip", str(venv)])
     py = venv / "bin" / "python"
@@ -96,3 +100,19 @@ def test_installed_reference_numbers(installed):
                cwd=installed["cwd"], env=_clean_env())
     assert "deva_paper" in out.splitlines()[0]
     assert int(out.splitlines()[1]) > 0
+
+
+def test_installed_copy_is_not_mistaken_for_a_checkout(installed):
+    """An installed wheel records no git commit (its folder is site-packages, here inside an
+    unrelated repository) but its version; another interpreter (--sim-python) is given a path
+    holding only this deva_bench, never site-packages."""
+    out = _run([str(installed["py"]), "-c",
+                "import json, os; from deva_bench.store.manifest import git_commit; "
+                "from deva_bench.paths import import_root; r = import_root(); "
+                "print(json.dumps([git_commit(), str(r), sorted(os.listdir(r)), str((r / 'deva_bench').resolve())]))"],
+               cwd=installed["cwd"], env=_clean_env())
+    import json
+    git, root, listing, target = json.loads(out)
+    assert git["commit"] is None and git["installed"], git
+    assert listing == ["deva_bench"] and Path(target) == installed["site"].resolve() / "deva_bench", (listing, target)
+    assert not Path(root).resolve().is_relative_to(installed["site"].resolve())

@@ -11,7 +11,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from deva_bench.paths import REPO_DIR
+from deva_bench.paths import REPO_DIR, is_source_checkout
 
 MANIFEST_FILE = "manifest.json"
 TRACKED_PACKAGES = ("deva-bench", "hf-libero", "robosuite", "mujoco", "bddl", "numpy", "torch",
@@ -29,6 +29,14 @@ def package_versions() -> dict[str, str | None]:
 
 
 def git_commit() -> dict[str, Any]:
+    """The repository's commit (and whether tracked files differ from it); for an installed wheel,
+    no commit (its folder is site-packages, perhaps inside some other repository) but the version."""
+    if not is_source_checkout():
+        try:
+            version = metadata.version("deva-bench")
+        except metadata.PackageNotFoundError:
+            version = None
+        return {"commit": None, "dirty": None, "installed": version}
     try:
         sha = subprocess.run(["git", "-C", str(REPO_DIR), "rev-parse", "HEAD"], capture_output=True,
                              text=True, timeout=5).stdout.strip() or None

@@ -13,7 +13,7 @@ import numpy as np
 from deva_bench.envs.subprocess.spaces import build
 from deva_bench.envs.subprocess.wire import WireError, read_message, write_message
 from deva_bench.errors import DevaError, UsageError
-from deva_bench.paths import REPO_DIR
+from deva_bench.paths import import_root
 from deva_bench.protocol import load_suite
 
 
@@ -42,9 +42,10 @@ class SubprocessEnv(gym.Env):
             raise UsageError(f"simulator interpreter {self.python!r} does not exist (suite {suite}: "
                              "check --sim-python / DEVA_SIM_PYTHON / the suite's python: key)")
         env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join([str(REPO_DIR), *filter(None, [env.get("PYTHONPATH")])])
+        root = import_root()
+        env["PYTHONPATH"] = os.pathsep.join([str(root), *filter(None, [env.get("PYTHONPATH")])])
         self._proc = subprocess.Popen([self.python, "-m", "deva_bench.envs.subprocess.worker"], stdin=subprocess.PIPE,
-                                      stdout=subprocess.PIPE, env=env, cwd=str(REPO_DIR), bufsize=0)
+                                      stdout=subprocess.PIPE, env=env, cwd=str(root), bufsize=0)
         reply = self._request({"cmd": "make", "suite": self.protocol.name, "task": int(task),
                                "kwargs": env_kwargs or {}}, timeout=timeout_s)
         self.observation_space = build(reply["observation_space"])
