@@ -396,3 +396,20 @@ def test_missing_packages_give_a_one_line_error():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "requirements/remote.txt" in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_connections_over_the_cap_get_503_and_are_retried(serve):
+    """--max-connections bounds the open connections (each may hold queued frames of up to
+    max_message_bytes): one more gets HTTP 503 before any websocket is opened; clients retry it."""
+    srv = serve(max_connections=2)
+    held = [RemotePolicy(url=srv.url, action_dim=D) for _ in range(2)]
+    for i, c in enumerate(held):
+        assert c.act([0], [obs(i)])[0][0, 0] == i
+    with pytest.raises(RemotePolicyError, match="HTTP 503"):
+        RemotePolicy(url=srv.url, action_dim=D, retries=0).act([0], [obs()])
+    held[0].close()
+    late = RemotePolicy(url=srv.url, action_dim=D, retries=5, backoff=0.1)
+    assert late.act([0], [obs(5)])[0][0, 0] == 5.0
+    assert urllib.request.urlopen(f"http://127.0.0.1:{srv.port}/healthz", timeout=5).read() == b"OK\n"
+    held[1].close()
+    late.close()

@@ -22,6 +22,8 @@ def add_arguments(p):
                    help="how long a batch waits for the other connected clients' requests (default 5)")
     p.add_argument("--max-batch", type=int, default=64, help="most observations in one act call")
     p.add_argument("--max-message-mb", type=float, default=32.0, help="largest accepted frame (MiB)")
+    p.add_argument("--max-connections", type=int, default=64,
+                   help="most open connections; more get HTTP 503 (clients retry) (default 64)")
 
 
 def main(args) -> int:
@@ -34,13 +36,14 @@ def main(args) -> int:
 
     if not 0 <= args.port <= 65535:
         raise UsageError(f"--port must be in 0..65535, got {args.port}")
-    if args.max_batch < 1 or args.batch_wait_ms < 0 or args.max_message_mb <= 0:
-        raise UsageError("--max-batch must be >= 1, --batch-wait-ms >= 0 and --max-message-mb > 0")
+    if args.max_batch < 1 or args.batch_wait_ms < 0 or args.max_message_mb <= 0 or args.max_connections < 1:
+        raise UsageError("--max-batch and --max-connections must be >= 1, --batch-wait-ms >= 0 "
+                         "and --max-message-mb > 0")
     mapping = resolve_mapping(args.mapping)
     policy, decl, _ = make_policy(args.policy, parse_policy_args(args.policy_arg), action_dim=args.action_dim)
     server = PolicyServer(policy, host=args.host, port=args.port, mapping=mapping, api_key=args.api_key,
                           max_message_bytes=int(args.max_message_mb * 2**20), batch_wait_ms=args.batch_wait_ms,
-                          max_batch=args.max_batch, name=decl.name)
+                          max_batch=args.max_batch, name=decl.name, max_connections=args.max_connections)
     if args.host not in ("127.0.0.1", "localhost", "::1") and not args.api_key:
         print(f"deva-bench serve: warning: listening on {args.host} without an API key", file=sys.stderr)
 

@@ -149,7 +149,7 @@ class RemotePolicy(Policy):
                 if e.response.status_code in (401, 403):
                     raise RemotePolicyError(f"server {self.url} refused the connection (HTTP "
                                             f"{e.response.status_code}): wrong or missing API key") from None
-                last = e
+                last = e  # 503 (server full) and others: retried with backoff
             except transient as e:
                 last = e
                 self._drop(slot)

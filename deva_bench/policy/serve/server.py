@@ -90,7 +90,7 @@ class PolicyServer:
     def __init__(self, policy: Policy, *, host: str = "127.0.0.1", port: int = 8000,
                  mapping: ObservationMapping | None = None, api_key: str | None = None,
                  max_message_bytes: int = 32 * 2**20, batch_wait_ms: float = 5.0, max_batch: int = 64,
-                 name: str = ""):
+                 name: str = "", max_connections: int = 64):
         self.policy = policy
         self.host, self.port = host, int(port)
         self.mapping = mapping or ObservationMapping()
@@ -99,6 +99,8 @@ class PolicyServer:
         self.limits = codec.FrameLimits.for_spec(policy.spec, self.max_message_bytes, len(self.mapping.fields))
         self.batch_wait_ms, self.max_batch = float(batch_wait_ms), int(max_batch)
         self.name = name or type(policy).__name__
+        # each connection may hold MAX_QUEUED_FRAMES frames of max_message_bytes: the cap bounds memory
+        self.max_connections, self._active = int(max_connections), 0
         self.batcher: Batcher | None = None
         self._decoder: ThreadPoolExecutor | None = None
         self._free_slots: list[int] = []
@@ -118,6 +120,10 @@ class PolicyServer:
     def _process_request(self, connection, request):
         if request.path.split("?")[0] == "/healthz":
             return connection.respond(HTTPStatus.OK, "OK\n")
+        if self._active >= self.max_connections:
+            return connection.respond(HTTPStatus.SERVICE_UNAVAILABLE,
+                                      f"server full: {self._active} connections (--max-connections "
+                                      f"{self.max_connections}); try again later\n")
         if self.api_key:
             got = request.headers.get("Authorization", "")
             token = got.split(" ", 1)[1] if " " in got else ""
@@ -171,6 +177,7 @@ class PolicyServer:
     async def _handle(self, ws) -> None:
         from websockets.exceptions import ConnectionClosed
 
+        self._active += 1
         slot = self._take_slot()
         self.batcher.connected(slot)
         loop = asyncio.get_running_loop()
@@ -202,6 +209,7 @@ class PolicyServer:
             log.exception("deva-bench serve: connection %d failed", slot)
             await self._reject(ws, f"internal error: {type(e).__name__}: {e}", CLOSE_INTERNAL_ERROR)
         finally:
+            self._active -= 1
             self.batcher.disconnected(slot)
             self._free_slots.append(slot)
             self._free_slots.sort()
