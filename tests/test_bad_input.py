@@ -296,3 +296,15 @@ def test_a_suite_declared_in_two_files_drops_the_second(tmp_path, monkeypatch, c
     monkeypatch.setenv("DEVA_SUITES_DIR", str(tmp_path))
     out = one_line_error(["suites"], capsys, "b.yaml: suite 's' is declared twice")
     assert "tasks=2" in out
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["run", "--resume", "R", "--sim-python", "/usr/bin/python3"], "drop --sim-python"),
+    (["perturb", "--resume", "R", "--sim-python", "/usr/bin/python3"], "drop --sim-python"),
+    (["perturb", "--resume", "R", "--axis", "camera"], "drop --axis"),
+    (["run", "libero_spatial", "--resume", "R"], "drop SUITE"),
+])
+def test_resume_refuses_what_the_manifest_defines(argv, needle, capsys):
+    """run and perturb share one check: --resume never silently ignores a flag the run fixed
+    (checked before the run folder, here a name that does not exist, is read)."""
+    one_line_error(argv, capsys, needle)

@@ -60,8 +60,9 @@ def main(args) -> int:
 
     kw = _execution_kwargs(args)
     if args.resume:
-        if args.suite or args.policy or args.axis:
-            raise UsageError("--resume RUN takes suite, policy and axes from the run's manifest; drop them")
+        from deva_bench.commands.run import refuse_resume_overrides
+
+        refuse_resume_overrides(args, ("axis",))
         run_dir = run_evaluation(resume=args.resume, retry_errors=args.retry_errors,
                                  progress=not args.no_progress, **kw)
         return finish(run_dir, args)

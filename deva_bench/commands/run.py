@@ -89,16 +89,25 @@ def finish(run_dir, args) -> int:
     return 0
 
 
+def refuse_resume_overrides(args, more: tuple[str, ...] = ()) -> None:
+    """``--resume RUN`` takes what defines the run from its manifest: naming it again is an error
+    (``run`` and ``perturb``; ``more``: further attributes, e.g. ``("axis",)``)."""
+    given = [f"--{a.replace('_', '-')}" if a != "suite" else "SUITE"
+             for a in ("suite", "policy", *more) if getattr(args, a, None)]
+    if given:
+        raise UsageError(f"--resume RUN takes the suite, policy and selection from the run's manifest; "
+                         f"drop {', '.join(given)}")
+    if getattr(args, "sim_python", None):
+        raise UsageError("--resume RUN uses the --sim-python stored in the run's manifest; drop --sim-python")
+
+
 def main(args) -> int:
     from deva_bench.runner.run import run_evaluation
 
     rec = recorder_factory_from_args(args)
     exe = exec_config_from_args(args)
     if args.resume:
-        if args.suite or args.policy:
-            raise UsageError("--resume RUN takes the suite and policy from the run's manifest; drop SUITE/--policy")
-        if getattr(args, "sim_python", None):
-            raise UsageError("--resume RUN uses the --sim-python stored in the run's manifest; drop --sim-python")
+        refuse_resume_overrides(args)
         run_dir = run_evaluation(resume=args.resume, retry_errors=args.retry_errors, progress=not args.no_progress,
                                  recorder_factory=rec, execution=exe)
     else:
