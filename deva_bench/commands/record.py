@@ -1,5 +1,6 @@
 """``deva-bench record SUITE --policy NAME --out DIR``: roll a policy out (e.g. the scripted experts)
-and write each episode as a training episode (npz; format in docs/datasets.md)."""
+and write each episode as a training episode (npz; format in docs/datasets.md). ``--format lerobot``
+also writes them as a LeRobotDataset in ``DIR/lerobot`` (deva_bench/datasets/lerobot_export.py)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -18,6 +19,10 @@ def add_arguments(p) -> None:
                    help="which episodes to write (default: successful ones only)")
     p.add_argument("--no-guidance", action="store_true",
                    help="write no affordance/depth targets (default: from the MuJoCo simulator, docs/deva.md)")
+    p.add_argument("--format", choices=("npz", "lerobot"), default="npz",
+                   help="npz (default), or lerobot: also a LeRobotDataset (v3) in DIR/lerobot, written by lerobot "
+                        "in .venv-lerobot (scripts/setup_lerobot.sh)")
+    p.add_argument("--fps", type=int, default=10, help="--format lerobot: the dataset's frames per second (default 10)")
 
 
 def main(args) -> int:
@@ -30,6 +35,15 @@ def main(args) -> int:
         raise UsageError("record does not resume; record into a new --out DIR")
     if not args.out:
         raise UsageError("give --out DIR (where the npz episodes go)")
+    lerobot_dir = Path(args.out) / "lerobot" if args.format == "lerobot" else None
+    if lerobot_dir is not None:
+        from deva_bench.datasets.lerobot_export import check_destination
+        from deva_bench.policy.lerobot.venv import lerobot_python
+
+        if args.fps < 1:
+            raise UsageError(f"--fps must be >= 1, got {args.fps}")
+        lerobot_python()
+        check_destination(lerobot_dir)
     wrappers = () if args.no_guidance else (GUIDANCE_WRAPPER,)
     cfg = config_from_args(args, command="record", env_wrappers=wrappers)
     protocols = resolve_suites(cfg.suite)
@@ -42,4 +56,9 @@ def main(args) -> int:
                              recorder_factory=lambda _run_dir: recorder)
     recorder.write_index(run_dir, protocols, cfg.policy)
     print(f"wrote {len(recorder.entries)} episodes to {run_dir}")
+    if lerobot_dir is not None and recorder.entries:
+        from deva_bench.datasets.lerobot_export import export
+
+        export(run_dir, Path(run_dir) / "lerobot", args.fps, repo_id=f"deva-bench/{Path(run_dir).name}")
+        print(f"wrote them as a LeRobotDataset to {Path(run_dir) / 'lerobot'}")
     return finish(run_dir, args)

@@ -1,0 +1,109 @@
+"""``deva-bench record --format lerobot``: the recorded npz episodes as a LeRobotDataset (v3 layout).
+
+The rollout is recorded as usual (npz, :mod:`deva_bench.datasets.npz`); the LeRobot copy is then
+written inside the LeRobot venv (scripts/setup_lerobot.sh) by lerobot's own writer,
+``LeRobotDataset.create`` / ``add_frame`` / ``save_episode`` / ``finalize``, so lerobot can load what
+comes out by construction. Features: ``observation.images.<camera>`` (``image``, HxWx3 uint8, as the
+policy saw it), ``observation.state`` (float32, names = the suite's ``state_layout``), ``action``
+(float32); each frame's ``task`` is the episode's instruction. ``export(run_dir, dest, fps)`` runs in
+the project venv and starts ``python -m deva_bench.datasets.lerobot_export`` in the LeRobot venv.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from deva_bench.errors import DevaError, UsageError
+
+STATE_KEY, ACTION_KEY, IMAGES_PREFIX = "observation.state", "action", "observation.images."
+
+
+def check_destination(dest: Path) -> None:
+    """UsageError if ``dest`` exists (lerobot's writer makes the folder itself)."""
+    if Path(dest).exists():
+        raise UsageError(f"LeRobot dataset folder {dest} already exists; record into a new --out DIR")
+
+
+def export(run_dir: Path, dest: Path, fps: int, repo_id: str, python: str | None = None, timeout: float = 3600.0) -> Path:
+    """Write the npz episodes listed in ``run_dir/dataset.json`` as a LeRobotDataset at ``dest``
+    (lerobot's writer, in the LeRobot venv). DevaError with the converter's last error line on failure."""
+    from deva_bench.paths import REPO_DIR
+    from deva_bench.policy.lerobot.venv import lerobot_python, subprocess_env
+
+    cmd = [lerobot_python(python), "-m", "deva_bench.datasets.lerobot_export", str(Path(run_dir).resolve()),
+           str(Path(dest).resolve()), "--fps", str(int(fps)), "--repo-id", repo_id]
+    proc = subprocess.run(cmd, env=subprocess_env(), cwd=str(REPO_DIR), capture_output=True, text=True, timeout=timeout)
+    if proc.returncode != 0:
+        lines = [s for s in proc.stderr.splitlines() if s.strip()]
+        raise DevaError(f"LeRobot export of {run_dir} failed (exit {proc.returncode}): {lines[-1] if lines else 'no output'}"
+                        f" (the npz episodes are kept in {run_dir})")
+    return Path(dest)
+
+
+def features(index: dict, first: dict[str, np.ndarray]) -> dict[str, dict]:
+    """lerobot feature declarations for episodes shaped like ``first`` (one npz's arrays)."""
+    suites = index.get("suites") or []
+    layout = (index.get("state_layout") or {}).get(suites[0]) if len(suites) == 1 else None
+    state_dim, action_dim = first["state"].shape[1], first["actions"].shape[1]
+    feats = {f"{IMAGES_PREFIX}{k[len('images_'):]}": {"dtype": "image", "shape": tuple(first[k].shape[1:]),
+                                                       "names": ["height", "width", "channels"]}
+             for k in sorted(first) if k.startswith("images_")}
+    feats[STATE_KEY] = {"dtype": "float32", "shape": (state_dim,),
+                        "names": list(layout) if layout and len(layout) == state_dim else [f"s{i}" for i in range(state_dim)]}
+    feats[ACTION_KEY] = {"dtype": "float32", "shape": (action_dim,), "names": [f"a{i}" for i in range(action_dim)]}
+    return feats
+
+
+def convert(run_dir: Path, dest: Path, fps: int, repo_id: str) -> int:
+    """In the LeRobot venv: write every episode of ``run_dir`` with lerobot's writer; returns the count."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from deva_bench.datasets.npz import read_episode
+
+    index = json.loads((Path(run_dir) / "dataset.json").read_text())
+    episodes = [e for e in index.get("episodes", []) if e.get("steps", 0) > 0]
+    if not episodes:
+        raise UsageError(f"{run_dir} has no recorded episodes to export")
+    first = read_episode(Path(run_dir) / episodes[0]["file"])
+    feats = features(index, first)
+    ds = LeRobotDataset.create(repo_id=repo_id, fps=int(fps), features=feats, root=dest, use_videos=False,
+                               robot_type=str((index.get("suites") or ["deva-bench"])[0]))
+    try:
+        for entry in episodes:
+            ep = read_episode(Path(run_dir) / entry["file"])
+            for t in range(ep["actions"].shape[0]):
+                frame = {key: ep[f"images_{key[len(IMAGES_PREFIX):]}"][t] for key in feats if key.startswith(IMAGES_PREFIX)}
+                frame[STATE_KEY] = ep["state"][t].astype(np.float32)
+                frame[ACTION_KEY] = ep["actions"][t].astype(np.float32)
+                frame["task"] = ep["instruction"]
+                ds.add_frame(frame)
+            ds.save_episode()
+    finally:
+        ds.finalize()
+    return len(episodes)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m deva_bench.datasets.lerobot_export", description=__doc__.splitlines()[0])
+    p.add_argument("run_dir", type=Path, help="a `deva-bench record` folder (dataset.json + npz episodes)")
+    p.add_argument("dest", type=Path, help="the LeRobotDataset folder to write (must not exist)")
+    p.add_argument("--fps", type=int, required=True)
+    p.add_argument("--repo-id", required=True, help="the dataset's repo_id (a name; nothing is uploaded)")
+    a = p.parse_args(argv)
+    try:
+        check_destination(a.dest)
+        n = convert(a.run_dir, a.dest, a.fps, a.repo_id)
+    except DevaError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return e.exit_code
+    print(f"wrote {n} episodes as a LeRobotDataset to {a.dest}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
