@@ -10,7 +10,7 @@ import argparse
 import importlib
 
 VERBS = ("run", "perturb", "report", "compare", "status", "merge", "check", "assets", "bench",
-         "serve", "view", "record", "train", "suites", "policies", "score")
+         "serve", "view", "record", "train", "suites", "policies", "score", "study")
 
 
 class Parser(argparse.ArgumentParser):

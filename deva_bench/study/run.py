@@ -1,0 +1,158 @@
+"""The order of a study's steps, and the table assembled from what they wrote.
+
+Layout of ``OUT``: ``study.json`` (the validated study), ``demos/`` (the record run: npz episodes),
+``work/<row>/`` (checkpoints: not for committing), ``runs/<row>/`` (held-out eval run folders),
+``curve/<row>/step_<k>/`` (intermediate-checkpoint runs), ``latency/<row>.json``,
+``table.md``, ``table.json``, ``curve.png``.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from deva_bench.errors import UsageError
+from deva_bench.study import steps
+from deva_bench.study.spec import Study, get_variant
+from deva_bench.study.table import paired, run_summary, write_table
+
+STUDY_FILE = "study.json"
+
+
+def _log(msg: str) -> None:
+    print(f"study: {msg}", flush=True)
+
+
+def prepare_out(study: Study, out: Path, resume: bool) -> None:
+    """Check ``out`` may take this study (new, or ``resume`` of the same study), then write study.json."""
+    stored = out / STUDY_FILE
+    if stored.is_file():
+        if not resume:
+            raise UsageError(f"--out {out} already holds a study: pass --resume to continue it")
+        old = json.loads(stored.read_text(encoding="utf-8"))
+        new = study.to_json()
+        changed = [k for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+        if changed:
+            raise UsageError(f"--resume: the study in {out} differs in {', '.join(changed)}; use another --out")
+    elif out.is_dir() and any(out.iterdir()) and not resume:
+        raise UsageError(f"--out {out} is not empty: pass --resume to adopt the finished steps there, or choose another")
+    out.mkdir(parents=True, exist_ok=True)
+    stored.write_text(json.dumps(study.to_json(), indent=1) + "\n", encoding="utf-8")
+
+
+def _switches(row) -> str:
+    if row.kind == "baseline":
+        args = ", ".join(f"{k}={v}" for k, v in row.policy_args.items())
+        return f"policy {row.policy}" + (f" ({args})" if args else "")
+    return " ".join(o for o in row.overrides)
+
+
+def _eval_args(study: Study, ckpt: Path) -> dict:
+    return {**study.eval_policy_args, "checkpoint": str(ckpt)}
+
+
+def run_study(study: Study, out: str | Path, resume: bool = False, lock: str | None = None,
+              rows: list[str] | None = None) -> dict:
+    """Run every unfinished step (only ``rows``' training and evaluation if given) and write the table."""
+    out = Path(out)
+    names = [r.name for r in study.rows]
+    for r in rows or []:
+        if r not in names:
+            from deva_bench.errors import suggest
+
+            raise UsageError(f"--rows: {r!r} is not a row of the study.{suggest(r, names)}")
+    prepare_out(study, out, resume)
+    if any(r.kind == "variant" for r in study.rows):
+        from deva_bench.policy.deva import _import_torch
+
+        _import_torch().set_num_threads(study.threads)
+    demos = steps.record_demos(study, out, lock, _log)
+    for row in study.rows:
+        if rows and row.name not in rows:
+            continue
+        run_dir = out / "runs" / row.name
+        if row.kind == "baseline":
+            if steps.missing_path(row.policy_args):
+                _log(f"{row.name}: not available ({steps.missing_path(row.policy_args)})")
+                continue
+            steps.evaluate(study, row.policy, row.policy_args, run_dir, study.eval_rollouts, lock, _log,
+                           f"eval {row.name}")
+            continue
+        curve = row.name in study.curve_variants
+        ckpt = steps.train_row(study, row, out, demos, _log, curve=curve)
+        steps.evaluate(study, "deva", _eval_args(study, ckpt), run_dir, study.eval_rollouts, lock, _log,
+                       f"eval {row.name}")
+        if curve:
+            for k in study.curve_steps:
+                steps.evaluate(study, "deva", _eval_args(study, steps.curve_checkpoint(out, row.name, k)),
+                               out / "curve" / row.name / f"step_{k}", study.curve_rollouts, lock, _log,
+                               f"curve {row.name} step {k}")
+        steps.latency(study, ckpt, out / "latency" / f"{row.name}.json", _log)
+    table = build_table(study, out)
+    write_table(table, out)
+    _log(f"wrote {out / 'table.md'} and table.json ({sum(r['status'] == 'done' for r in table['rows'])} of "
+         f"{len(table['rows'])} rows done)")
+    return table
+
+
+def _complete(run_dir: Path) -> bool:
+    m = run_dir / "manifest.json"
+    return m.is_file() and json.loads(m.read_text(encoding="utf-8")).get("status") == "complete"
+
+
+def _train_record(out: Path, row) -> tuple[int | None, float | None]:
+    """(optimiser steps of stages 1 + 2, wall seconds incl. the tokenizer phase) of a variant's training:
+    the study's own clock (``train_time.json``) where it trained, else the checkpoint's phase records."""
+    work = out / "work" / row.name
+    cfg = work / "stage2" / "config.json"
+    if not cfg.is_file():
+        return None, None
+    meta = json.loads(cfg.read_text(encoding="utf-8")).get("meta") or {}
+    sec = {k: (meta.get(k) or {}).get("seconds") or 0.0 for k in ("tokenizer", "stage1", "stage2")}
+    video = get_variant(row) != "action_only"
+    times = json.loads((work / steps.TRAIN_TIME).read_text(encoding="utf-8")) if (work / steps.TRAIN_TIME).is_file() else {}
+    seconds = (times.get("stage1", sec["tokenizer"] + sec["stage1"]) if video else 0.0) + \
+        times.get("stage2", sec["stage2"] + (0.0 if video else sec["tokenizer"]))
+    n = ((meta.get("stage1") or {}).get("steps") or 0 if video else 0) + ((meta.get("stage2") or {}).get("steps") or 0)
+    return n or None, round(seconds, 1)
+
+
+def build_table(study: Study, out: Path) -> dict:
+    """The table's data from the run folders under ``out`` (rows not finished are "pending")."""
+    ref_run = out / "runs" / study.reference
+    ref_ok = _complete(ref_run)
+    demos = out / "demos" / "dataset.json"
+    n_demos = len(json.loads(demos.read_text(encoding="utf-8")).get("episodes") or []) if demos.is_file() else None
+    rows = []
+    for row in study.rows:
+        run_dir = out / "runs" / row.name
+        entry = {"name": row.name, "kind": row.kind, "switches": _switches(row), "description": row.description}
+        if row.kind == "baseline" and steps.missing_path(row.policy_args):
+            rows.append({**entry, "status": f"not available: {steps.missing_path(row.policy_args)}"})
+            continue
+        if not _complete(run_dir):
+            rows.append({**entry, "status": "pending"})
+            continue
+        entry.update(status="done", **run_summary(run_dir))
+        if ref_ok and row.name != study.reference:
+            entry["paired"] = paired(ref_run, run_dir)
+        if row.kind == "variant":
+            entry["train_steps"], entry["train_seconds"] = _train_record(out, row)
+            lat = out / "latency" / f"{row.name}.json"
+            if lat.is_file():
+                lt = json.loads(lat.read_text(encoding="utf-8"))
+                entry["latency_s"], entry["latency"] = lt["median_s"], lt
+            entry["checkpoint"] = str(out / "work" / row.name / "stage2")
+        rows.append(entry)
+    curve = []
+    for name in study.curve_variants:
+        for k in study.curve_steps:
+            d = out / "curve" / name / f"step_{k}"
+            if _complete(d):
+                curve.append({"row": name, "step": k, **run_summary(d)})
+        final = next(r for r in rows if r["name"] == name)
+        if final["status"] == "done":
+            curve.append({"row": name, "step": study.stage2_steps, "run": final["run"], "successes": final["successes"],
+                          "episodes": final["episodes"], "rate": final["rate"], "wilson95": final["wilson95"]})
+    return {"format": "deva-bench/study-v1", "study": study.to_json(), "demos": {"run": str(out / "demos"),
+            "episodes": n_demos}, "rows": rows, "curve": curve, "command": " ".join(sys.argv)}

@@ -1,0 +1,271 @@
+"""The study YAML: read with ``yaml.safe_load``, every field checked before anything is written.
+
+Bad input is one UsageError line naming the field (unknown keys with a suggestion). Format:
+docs/deva.md, section "Study"; example: studies/metaworld_ablation.yaml.
+"""
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from deva_bench.errors import UsageError, suggest
+
+NAME = re.compile(r"^[a-z0-9][a-z0-9_]*$")
+TOP = ("name", "description", "suite", "tasks", "max_steps", "demos", "eval", "train", "reference",
+       "variants", "baselines", "curve", "latency")
+DEMOS = ("policy", "seeds", "rollouts", "policy_args", "guidance")
+EVAL = ("seeds", "rollouts", "policy_args")
+TRAIN = ("config", "stage1_steps", "stage2_steps", "batch", "seed", "threads", "save_every")
+VARIANT = ("variant", "set", "description")
+BASELINE = ("policy", "policy_args", "description")
+CURVE = ("variants", "steps", "rollouts")
+LATENCY = ("n",)
+
+
+@dataclass(frozen=True)
+class Row:
+    """One table row: a DeVA variant trained by the study, or an existing policy (a baseline)."""
+    name: str
+    kind: str                       # "variant" | "baseline"
+    overrides: tuple[str, ...] = ()  # variant: train_stage overrides (``variant=...`` first)
+    policy: str = "deva"
+    policy_args: dict = field(default_factory=dict)
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    description: str
+    suite: str
+    tasks: tuple[str, ...]
+    max_steps: int
+    demo_policy: str
+    demo_seeds: tuple[int, ...]
+    demo_rollouts: int
+    demo_policy_args: dict
+    guidance: bool
+    eval_seeds: tuple[int, ...]
+    eval_rollouts: int
+    eval_policy_args: dict
+    config: str
+    stage1_steps: int
+    stage2_steps: int
+    batch: int
+    seed: int
+    threads: int
+    save_every: int
+    reference: str
+    rows: tuple[Row, ...]
+    curve_variants: tuple[str, ...]
+    curve_steps: tuple[int, ...]
+    curve_rollouts: int
+    latency_n: int
+
+    def row(self, name: str) -> Row:
+        return next(r for r in self.rows if r.name == name)
+
+    def to_json(self) -> dict:
+        """A JSON-able copy (stored as ``study.json``; ``--resume`` checks it is unchanged)."""
+        return json.loads(json.dumps(asdict(self)))
+
+
+def _keys(doc: Any, allowed: tuple[str, ...], where: str, required: tuple[str, ...] = ()) -> dict:
+    if not isinstance(doc, dict):
+        raise UsageError(f"{where}: expected a mapping, got {type(doc).__name__}")
+    for k in doc:
+        if k not in allowed:
+            raise UsageError(f"{where}: unknown key {k!r}.{suggest(str(k), allowed)} Valid: {', '.join(allowed)}")
+    for k in required:
+        if k not in doc:
+            raise UsageError(f"{where}: missing {k!r}")
+    return doc
+
+
+def _int(doc: dict, key: str, where: str, default: int | None = None, low: int = 1) -> int:
+    v = doc.get(key, default)
+    if v is None:
+        raise UsageError(f"{where}.{key}: missing (an integer >= {low})")
+    if isinstance(v, bool) or not isinstance(v, int) or v < low:
+        raise UsageError(f"{where}.{key}: expected an integer >= {low}, got {v!r}")
+    return v
+
+
+def _seeds(doc: dict, key: str, where: str) -> tuple[int, ...]:
+    v = doc.get(key)
+    if not isinstance(v, list) or not v or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in v) \
+            or len(set(v)) != len(v):
+        raise UsageError(f"{where}.{key}: expected a list of distinct integers >= 0, got {v!r}")
+    return tuple(v)
+
+
+def _args(doc: dict, key: str, where: str) -> dict:
+    v = doc.get(key) or {}
+    if not isinstance(v, dict) or not all(isinstance(k, str) for k in v):
+        raise UsageError(f"{where}.{key}: expected a mapping of policy arguments")
+    if not all(v_ is None or isinstance(v_, (str, int, float, bool)) for v_ in v.values()):
+        raise UsageError(f"{where}.{key}: values must be strings, numbers, booleans or null")
+    return dict(v)
+
+
+def _name(name: Any, where: str) -> str:
+    if not isinstance(name, str) or not NAME.match(name):
+        raise UsageError(f"{where}: bad name {name!r} (lower-case letters, digits and _)")
+    return name
+
+
+def _variant_row(name: str, doc: Any, config: str) -> Row:
+    from deva_bench.models.deva.config import VARIANTS, get_config, override
+
+    where = f"variants.{name}"
+    doc = _keys(doc or {}, VARIANT, where)
+    variant = doc.get("variant", "decoupled")
+    if variant not in VARIANTS:
+        raise UsageError(f"{where}.variant: unknown {variant!r}.{suggest(str(variant), VARIANTS)} "
+                         f"Valid: {', '.join(VARIANTS)}")
+    sets = doc.get("set") or []
+    if isinstance(sets, dict):
+        sets = [f"{k}={json.dumps(v) if isinstance(v, (bool, list)) else v}" for k, v in sets.items()]
+    if not isinstance(sets, list) or not all(isinstance(s, str) and "=" in s for s in sets):
+        raise UsageError(f"{where}.set: expected a list of KEY=VALUE strings (or a mapping)")
+    overrides = (f"variant={variant}", *sets)
+    try:
+        override(get_config(config), list(overrides))      # the config's own checks (e.g. unified + decoders)
+    except UsageError as e:
+        raise UsageError(f"{where}: {e}") from None
+    return Row(name, "variant", overrides, description=str(doc.get("description") or ""))
+
+
+def _baseline_row(name: str, doc: Any) -> Row:
+    from deva_bench.policy.registry import load_declarations
+
+    where = f"baselines.{name}"
+    doc = _keys(doc, BASELINE, where, required=("policy",))
+    known = load_declarations()
+    if doc["policy"] not in known:
+        raise UsageError(f"{where}.policy: unknown policy {doc['policy']!r}.{suggest(str(doc['policy']), known)}")
+    return Row(name, "baseline", policy=doc["policy"], policy_args=_args(doc, "policy_args", where),
+               description=str(doc.get("description") or ""))
+
+
+def _tasks(suite: str, tasks: Any) -> tuple[str, ...]:
+    from deva_bench.protocol import resolve_suites
+
+    protocols = resolve_suites(suite)
+    if len(protocols) != 1:
+        raise UsageError(f"suite: {suite!r} is a group of {len(protocols)} suites; name one suite")
+    known = list(protocols[0].tasks)
+    if not isinstance(tasks, list) or not tasks or not all(isinstance(t, str) for t in tasks):
+        raise UsageError("tasks: expected a list of task names")
+    for t in tasks:
+        if t not in known:
+            raise UsageError(f"tasks: {t!r} is not a task of {suite}.{suggest(t, known)}")
+    if len(set(tasks)) != len(tasks):
+        raise UsageError("tasks: a task is listed twice")
+    return tuple(tasks)
+
+
+def parse_study(doc: Any, source: str = "study") -> Study:
+    """The validated :class:`Study` of a loaded YAML document (UsageError on any bad field)."""
+    doc = _keys(doc, TOP, source, required=("name", "suite", "tasks", "demos", "eval", "train", "variants"))
+    name = _name(doc["name"], "name")
+    suite = doc["suite"]
+    if not isinstance(suite, str):
+        raise UsageError("suite: expected a suite name")
+    tasks = _tasks(suite, doc["tasks"])
+    demos = _keys(doc["demos"], DEMOS, "demos", required=("policy", "seeds", "rollouts"))
+    ev = _keys(doc["eval"], EVAL, "eval", required=("seeds", "rollouts"))
+    tr = _keys(doc["train"], TRAIN, "train", required=("stage1_steps", "stage2_steps"))
+    demo_seeds, eval_seeds = _seeds(demos, "seeds", "demos"), _seeds(ev, "seeds", "eval")
+    if set(demo_seeds) & set(eval_seeds):
+        raise UsageError(f"eval.seeds {list(eval_seeds)} overlap demos.seeds {list(demo_seeds)}: held-out "
+                         "episodes must come from other seeds")
+    from deva_bench.models.deva.config import get_config
+
+    config = tr.get("config", "tiny")
+    try:
+        get_config(config)
+    except (UsageError, KeyError, ValueError) as e:
+        raise UsageError(f"train.config: {e}") from None
+    variants = doc["variants"]
+    if not isinstance(variants, dict) or not variants:
+        raise UsageError("variants: expected a mapping NAME -> {variant: ..., set: [...]}")
+    rows = [_variant_row(_name(n, f"variants.{n}"), v, config) for n, v in variants.items()]
+    baselines = doc.get("baselines") or {}
+    if not isinstance(baselines, dict):
+        raise UsageError("baselines: expected a mapping NAME -> {policy: ..., policy_args: {...}}")
+    for n, b in baselines.items():
+        if n in variants:
+            raise UsageError(f"baselines.{n}: the name is also a variant")
+        rows.append(_baseline_row(_name(n, f"baselines.{n}"), b))
+    names = [r.name for r in rows]
+    reference = doc.get("reference", "decoupled")
+    if reference not in names:
+        raise UsageError(f"reference: {reference!r} is not a row.{suggest(str(reference), names)} Rows: {', '.join(names)}")
+    demo_policy = demos["policy"]
+    from deva_bench.policy.registry import load_declarations
+
+    known = load_declarations()
+    if demo_policy not in known:
+        raise UsageError(f"demos.policy: unknown policy {demo_policy!r}.{suggest(str(demo_policy), known)}")
+    s1, s2 = _int(tr, "stage1_steps", "train"), _int(tr, "stage2_steps", "train")
+    curve = _keys(doc.get("curve") or {}, CURVE, "curve")
+    cv = tuple(curve.get("variants") or ())
+    for v in cv:
+        if v not in variants:
+            raise UsageError(f"curve.variants: {v!r} is not a variant.{suggest(str(v), variants)}")
+        if get_variant(next(r for r in rows if r.name == v)) == "action_only":
+            raise UsageError(f"curve.variants: {v!r} is action_only (no stage 1): the curve is over stage-2 steps "
+                             "of variants with a video expert")
+    steps = curve.get("steps") or []
+    if not isinstance(steps, list) or any(isinstance(k, bool) or not isinstance(k, int) or not 0 < k < s2 for k in steps) \
+            or steps != sorted(set(steps)):
+        raise UsageError(f"curve.steps: expected increasing integers in 1..{s2 - 1} (stage-2 steps; the last point is "
+                         f"the full training), got {steps!r}")
+    if cv and not steps:
+        raise UsageError("curve: give steps (intermediate stage-2 steps to evaluate)")
+    max_steps = _int(doc, "max_steps", "max_steps", default=None) if doc.get("max_steps") is not None else None
+    return Study(
+        name=name, description=str(doc.get("description") or ""), suite=suite, tasks=tasks,
+        max_steps=max_steps, demo_policy=demo_policy, demo_seeds=demo_seeds,
+        demo_rollouts=_int(demos, "rollouts", "demos"), demo_policy_args=_args(demos, "policy_args", "demos"),
+        guidance=_bool(demos, "guidance", "demos", True),
+        eval_seeds=eval_seeds, eval_rollouts=_int(ev, "rollouts", "eval"),
+        eval_policy_args=_args(ev, "policy_args", "eval"), config=config, stage1_steps=s1, stage2_steps=s2,
+        batch=_int(tr, "batch", "train", 4), seed=_int(tr, "seed", "train", 0, low=0),
+        threads=_int(tr, "threads", "train", 1), save_every=_int(tr, "save_every", "train", 50, low=0),
+        reference=reference, rows=tuple(rows), curve_variants=cv, curve_steps=tuple(steps),
+        curve_rollouts=_int(curve, "rollouts", "curve", ev["rollouts"]),
+        latency_n=_int(_keys(doc.get("latency") or {}, LATENCY, "latency"), "n", "latency", 10))
+
+
+def get_variant(row: Row) -> str:
+    """The ``variant=`` of a variant row."""
+    return row.overrides[0].split("=", 1)[1]
+
+
+def _bool(doc: dict, key: str, where: str, default: bool) -> bool:
+    v = doc.get(key, default)
+    if not isinstance(v, bool):
+        raise UsageError(f"{where}.{key}: expected true or false, got {v!r}")
+    return v
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study YAML file (UsageError naming the file on any problem)."""
+    import yaml
+
+    path = Path(path)
+    if not path.is_file():
+        raise UsageError(f"study {path}: no such file")
+    try:
+        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as e:
+        raise UsageError(f"study {path}: not valid YAML ({str(e).splitlines()[0]})") from None
+    try:
+        return parse_study(doc, "study")
+    except UsageError as e:
+        raise UsageError(f"study {path}: {e}") from None

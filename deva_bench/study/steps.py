@@ -1,0 +1,237 @@
+"""The resumable steps of a study, each through the product's own code path.
+
+Demos: the ``record`` command; training: :func:`deva_bench.models.deva.train.train_stage`;
+evaluation: the ``run`` command (a real run folder with its manifest); latency:
+:func:`deva_bench.bench.deva.bench_deva`. A finished step is recognised from what it wrote (a
+complete manifest, a finished checkpoint) and skipped; one that was interrupted is resumed (run,
+training) or set aside and redone (a record, which cannot resume). A finished step whose recorded
+settings differ from the study's is a one-line error, never silently reused.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import shutil
+import time
+from pathlib import Path
+
+from deva_bench.errors import UsageError
+from deva_bench.study.spec import Row, Study, get_variant
+
+CHECKPOINT_FILES = ("model.safetensors", "config.json")
+TRAIN_TIME = "train_time.json"
+
+
+def cli(argv: list[str]) -> int:
+    """Run one ``deva-bench`` verb in this process, parsed by the CLI's own parser."""
+    from deva_bench.commands.parser import build_parser
+
+    args = build_parser().parse_args([str(a) for a in argv])
+    return args._main(args)
+
+
+@contextlib.contextmanager
+def sim_lock(path: str | None):
+    """Hold an exclusive flock on ``path`` (the machine's simulator lock) for one step; no-op if None."""
+    if not path:
+        yield
+        return
+    import fcntl
+
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _policy_arg_flags(args: dict) -> list[str]:
+    return [x for k, v in args.items() for x in ("--policy-arg", f"{k}={json.dumps(v)}")]
+
+
+def _run_status(run_dir: Path, want: dict, what: str) -> str | None:
+    """None (no run yet), "complete" or "partial"; UsageError if the run there was made differently."""
+    path = run_dir / "manifest.json"
+    if not path.is_file():
+        return None
+    m = json.loads(path.read_text(encoding="utf-8"))
+    cfg = m.get("config") or {}
+    for k, v in want.items():
+        if cfg.get(k) != v:
+            raise UsageError(f"{what}: {run_dir} was made with {k}={cfg.get(k)!r}, the study says {v!r}; "
+                             "use another --out (or delete that folder)")
+    return "complete" if m.get("status") == "complete" else "partial"
+
+
+def _selection(study: Study, rollouts: int, seeds) -> dict:
+    return {"suite": study.suite, "tasks": ",".join(study.tasks), "seeds": list(seeds), "rollouts": rollouts,
+            "max_steps": study.max_steps}
+
+
+def _selection_flags(study: Study, rollouts: int, seeds) -> list[str]:
+    flags = ["--tasks", ",".join(study.tasks), "--seeds", ",".join(map(str, seeds)), "--rollouts", str(rollouts)]
+    return flags + (["--max-steps", str(study.max_steps)] if study.max_steps else [])
+
+
+def record_demos(study: Study, out: Path, lock: str | None, log) -> Path:
+    """The demo set ``out/demos`` recorded by the ``record`` command (guidance targets unless off)."""
+    d = out / "demos"
+    want = {**_selection(study, study.demo_rollouts, study.demo_seeds), "command": "record",
+            "policy": study.demo_policy, "policy_args": study.demo_policy_args}
+    status = _run_status(d, want, "demos")
+    if status == "complete" and (d / "dataset.json").is_file():
+        log(f"demos: done ({d})")
+        return d
+    if status is not None or d.exists():     # an interrupted record cannot resume: keep it aside, record again
+        aside = d.with_name(f"demos.incomplete-{int(time.time())}")
+        d.rename(aside)
+        log(f"demos: an unfinished record moved to {aside}")
+    argv = ["record", study.suite, "--policy", study.demo_policy, *_policy_arg_flags(study.demo_policy_args),
+            *_selection_flags(study, study.demo_rollouts, study.demo_seeds), "--out", d, "--no-progress", "--no-report"]
+    if not study.guidance:
+        argv.append("--no-guidance")
+    log(f"demos: deva-bench {' '.join(map(str, argv))}")
+    with sim_lock(lock):
+        cli(argv)
+    kept = json.loads((d / "dataset.json").read_text(encoding="utf-8")).get("episodes") or []
+    if not kept:
+        raise UsageError(f"demos: {study.demo_policy} kept no successful episode in {d} (step cap {study.max_steps}?)")
+    return d
+
+
+def _finished(ckpt: Path, stage: int) -> dict | None:
+    """The checkpoint's meta if ``ckpt`` is a finished training of ``stage``, else None."""
+    if not (ckpt / "config.json").is_file() or (ckpt / "train_state.json").exists():
+        return None
+    meta = json.loads((ckpt / "config.json").read_text(encoding="utf-8")).get("meta") or {}
+    return meta if stage in (meta.get("stages_done") or []) else None
+
+
+def _check_budget(ckpt: Path, meta: dict, stage: int, steps: int, batch: int) -> None:
+    rec = meta.get(f"stage{stage}") or {}
+    if rec.get("steps") != steps or rec.get("batch") != batch:
+        raise UsageError(f"{ckpt}: trained with {rec.get('steps')} steps x batch {rec.get('batch')}, the study says "
+                         f"{steps} x {batch}; use another --out (or delete that checkpoint)")
+
+
+def _add_time(work: Path, key: str, seconds: float) -> None:
+    path = work / TRAIN_TIME
+    times = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
+    times[key] = round(times.get(key, 0.0) + seconds, 2)
+    path.write_text(json.dumps(times, indent=1) + "\n", encoding="utf-8")
+
+
+def _next_step(ckpt: Path) -> int:
+    """The step an unfinished training in ``ckpt`` resumes at (0 when there is none)."""
+    state = ckpt / "train_state.json"
+    return int(json.loads(state.read_text(encoding="utf-8"))["step"]) + 1 if state.is_file() else 0
+
+
+def curve_checkpoint(out: Path, row: str, step: int) -> Path:
+    return out / "work" / row / "curve" / f"step_{step}"
+
+
+def train_row(study: Study, row: Row, out: Path, demos: Path, log, curve: bool = False) -> Path:
+    """Train a variant row (stage 1 unless action_only, then stage 2) with the study's budget; with
+    ``curve``, stage 2 stops at each curve step and its weights are copied aside. Returns the
+    stage-2 checkpoint."""
+    from deva_bench.models.deva.train import train_stage
+
+    work = out / "work" / row.name
+    work.mkdir(parents=True, exist_ok=True)
+    common = dict(batch=study.batch, seed=study.seed, save_every=study.save_every, log_every=50)
+    init = None
+    if get_variant(row) != "action_only":
+        s1 = work / "stage1"
+        meta = _finished(s1, 1)
+        if meta is None:
+            resume = (s1 / "train_state.json").is_file()
+            log(f"train {row.name} stage 1: {study.stage1_steps} steps{' (resumed)' if resume else ''}")
+            t0 = time.perf_counter()
+            train_stage(1, demos, out=s1, steps=study.stage1_steps, resume=resume,
+                        **({} if resume else dict(config=study.config, overrides=list(row.overrides))), **common)
+            _add_time(work, "stage1", time.perf_counter() - t0)
+            meta = _finished(s1, 1)
+        else:
+            log(f"train {row.name} stage 1: done ({s1})")
+        _check_budget(s1, meta, 1, study.stage1_steps, study.batch)
+        init = s1
+    s2 = work / "stage2"
+    meta = _finished(s2, 2)
+    if meta is not None:
+        log(f"train {row.name} stage 2: done ({s2})")
+    else:
+        fresh = dict(init=str(init)) if init else dict(config=study.config, overrides=list(row.overrides))
+        stops = study.curve_steps if curve else ()
+        for k in stops:
+            dest = curve_checkpoint(out, row.name, k)
+            if (dest / "config.json").is_file():
+                continue
+            at = _next_step(s2)
+            if at > k:
+                raise UsageError(f"{s2}: training is already past curve step {k} (at {at}) but {dest} is missing; "
+                                 f"delete {s2} to retrain it")
+            resume = (s2 / "train_state.json").is_file()
+            log(f"train {row.name} stage 2: steps {at}..{k} of {study.stage2_steps} (curve point)")
+            t0 = time.perf_counter()
+            train_stage(2, demos, out=s2, steps=study.stage2_steps, resume=resume, stop_after=k - at,
+                        **({} if resume else fresh), **common)
+            _add_time(work, "stage2", time.perf_counter() - t0)
+            dest.mkdir(parents=True, exist_ok=True)
+            for f in CHECKPOINT_FILES:
+                shutil.copy2(s2 / f, dest / f)
+        resume = (s2 / "train_state.json").is_file()
+        log(f"train {row.name} stage 2: {study.stage2_steps} steps{' (resumed at %d)' % _next_step(s2) if resume else ''}")
+        t0 = time.perf_counter()
+        train_stage(2, demos, out=s2, steps=study.stage2_steps, resume=resume, **({} if resume else fresh), **common)
+        _add_time(work, "stage2", time.perf_counter() - t0)
+        meta = _finished(s2, 2)
+    _check_budget(s2, meta, 2, study.stage2_steps, study.batch)
+    return s2
+
+
+def missing_path(args: dict) -> str | None:
+    """Why a baseline cannot run: a ``path`` / ``checkpoint`` argument naming nothing on disk."""
+    for key in ("path", "checkpoint"):
+        v = args.get(key)
+        if isinstance(v, str) and v and not Path(v).expanduser().exists():
+            return f"{key} {v} does not exist"
+    return None
+
+
+def evaluate(study: Study, policy: str, policy_args: dict, run_dir: Path, rollouts: int, lock: str | None, log,
+             what: str) -> Path:
+    """One evaluation through the ``run`` command on the held-out seeds into ``run_dir`` (resumed if
+    it was interrupted, skipped if complete)."""
+    want = {**_selection(study, rollouts, study.eval_seeds), "command": "run", "policy": policy,
+            "policy_args": policy_args}
+    status = _run_status(run_dir, want, what)
+    if status == "complete":
+        log(f"{what}: done ({run_dir})")
+        return run_dir
+    if status == "partial":
+        argv = ["run", "--resume", run_dir, "--no-progress", "--no-report"]
+    else:
+        argv = ["run", study.suite, "--policy", policy, *_policy_arg_flags(policy_args),
+                *_selection_flags(study, rollouts, study.eval_seeds), "--out", run_dir, "--no-progress", "--no-report"]
+    log(f"{what}: deva-bench {' '.join(map(str, argv))}")
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    with sim_lock(lock):
+        cli(argv)
+    return run_dir
+
+
+def latency(study: Study, ckpt: Path, dest: Path, log) -> dict:
+    """Seconds per action chunk of ``ckpt`` (``bench --mode deva``'s code: 1 observation, median of n)."""
+    if dest.is_file():
+        return json.loads(dest.read_text(encoding="utf-8"))
+    from deva_bench.bench.deva import bench_deva
+
+    steps = study.eval_policy_args.get("steps")
+    res = bench_deva(n=study.latency_n, threads=study.threads, steps=steps, checkpoint=str(ckpt))
+    res["checkpoint"] = str(ckpt)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    dest.write_text(json.dumps(res, indent=1) + "\n", encoding="utf-8")
+    log(f"latency {dest.stem}: median {res['median_s']:.3f} s per chunk")
+    return res

@@ -1,0 +1,141 @@
+"""`deva-bench study`: a study declared as YAML, validated before anything is written; a small real
+study (1 Meta-World task, 2 variants + a missing baseline) end to end; --resume redoes nothing."""
+import json
+import os
+from pathlib import Path
+
+import pytest
+import yaml
+
+from deva_bench.cli import main
+
+SMALL = {
+    "name": "small",
+    "suite": "metaworld_mt10",
+    "tasks": ["drawer-close-v3"],
+    "max_steps": 90,
+    "demos": {"policy": "metaworld_expert", "seeds": [1], "rollouts": 2},
+    "eval": {"seeds": [0], "rollouts": 2, "policy_args": {"threads": 1, "steps": 2}},
+    "train": {"config": "tiny", "stage1_steps": 4, "stage2_steps": 6, "batch": 2, "threads": 1, "save_every": 0},
+    "reference": "decoupled",
+    "variants": {
+        "decoupled": {"set": ["affordance.enabled=false", "depth.enabled=false", "tokenizer.steps=3"]},
+        "action_only": {"variant": "action_only",
+                        "set": ["affordance.enabled=false", "depth.enabled=false", "tokenizer.steps=3"]},
+    },
+    "baselines": {"missing": {"policy": "random", "policy_args": {"path": "/nonexistent/deva-study-ckpt"}}},
+    "curve": {"variants": ["decoupled"], "steps": [3], "rollouts": 1},
+    "latency": {"n": 1},
+}
+
+
+def _write(tmp_path, doc, name="s.yaml") -> Path:
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return p
+
+
+def _bad(tmp_path, capsys, doc, *needles):
+    out = tmp_path / "out"
+    rc = main(["study", str(_write(tmp_path, doc)), "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, err
+    assert len(err.splitlines()) == 1, err
+    for n in needles:
+        assert n in err, err
+    assert not out.exists()        # validated before anything is written
+    return err
+
+
+def test_unknown_key_is_named_with_a_suggestion(tmp_path, capsys):
+    _bad(tmp_path, capsys, {**SMALL, "varients": {}}, "unknown key 'varients'", "Did you mean 'variants'")
+    _bad(tmp_path, capsys, {**SMALL, "train": {**SMALL["train"], "stage2_step": 5}}, "train", "'stage2_steps'")
+
+
+def test_bad_values_are_one_line_errors(tmp_path, capsys):
+    _bad(tmp_path, capsys, {**SMALL, "eval": {**SMALL["eval"], "seeds": [1]}}, "overlap demos.seeds")
+    _bad(tmp_path, capsys, {**SMALL, "tasks": ["drawer-clos-v3"]}, "drawer-clos-v3", "drawer-close-v3")
+    _bad(tmp_path, capsys, {**SMALL, "variants": {"u": {"variant": "unified"}}, "reference": "u", "curve": {}},
+         "variants.u", "decoders")        # the config's own check: unified needs the decoders off
+    _bad(tmp_path, capsys, {**SMALL, "reference": "decoupeld"}, "reference", "Did you mean 'decoupled'")
+    _bad(tmp_path, capsys, {**SMALL, "curve": {"variants": ["action_only"], "steps": [3]}}, "action_only")
+    _bad(tmp_path, capsys, {**SMALL, "curve": {"variants": ["decoupled"], "steps": [6]}}, "curve.steps")
+    _bad(tmp_path, capsys, {**SMALL, "baselines": {"b": {"policy": "randum"}}}, "randum", "'random'")
+    p = tmp_path / "broken.yaml"
+    p.write_text("name: [unclosed\n")
+    assert main(["study", str(p), "--out", str(tmp_path / "o2")]) == 2
+    assert "not valid YAML" in capsys.readouterr().err
+    assert not (tmp_path / "o2").exists()
+
+
+def test_existing_study_needs_resume_and_the_same_study(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "study.json").write_text(json.dumps({"name": "other"}))
+    assert main(["study", str(_write(tmp_path, SMALL)), "--out", str(out)]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main(["study", str(_write(tmp_path, SMALL)), "--out", str(out), "--resume"]) == 2
+    assert "differs in" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["study.json"]
+
+
+@pytest.fixture(scope="module")
+def small_study(tmp_path_factory):
+    pytest.importorskip("torch")
+    pytest.importorskip("metaworld")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    tmp = tmp_path_factory.mktemp("study")
+    spec = _write(tmp, SMALL)
+    out = tmp / "out"
+    assert main(["study", str(spec), "--out", str(out)]) == 0
+    return spec, out
+
+
+def _mtimes(out: Path) -> dict:
+    return {str(p.relative_to(out)): p.stat().st_mtime_ns for p in out.rglob("*")
+            if p.is_file() and p.name not in ("table.md", "table.json", "curve.png", "study.json")}
+
+
+@pytest.mark.sim
+def test_small_study_table_matches_the_run_folders(small_study):
+    from deva_bench.store import read_episodes, read_manifest
+
+    _, out = small_study
+    table = json.loads((out / "table.json").read_text())
+    rows = {r["name"]: r for r in table["rows"]}
+    assert rows["missing"]["status"].startswith("not available: path /nonexistent/deva-study-ckpt")
+    for name in ("decoupled", "action_only"):
+        r = rows[name]
+        assert r["status"] == "done"
+        eps = [e for e in read_episodes(out / "runs" / name) if e.error is None]
+        assert r["episodes"] == len(eps) == 2
+        assert r["successes"] == sum(e.success for e in eps)
+        lo, hi = r["wilson95"]
+        assert 0 <= lo <= r["rate"] <= hi <= 1
+        m = read_manifest(out / "runs" / name).to_dict()
+        assert m["config"]["seeds"] == [0] and m["config"]["max_steps"] == 90     # held out, cap recorded
+        assert m["config"]["policy_args"]["checkpoint"] == str(out / "work" / name / "stage2")
+        assert r["latency_s"] > 0 and r["train_seconds"] > 0
+    assert rows["decoupled"]["train_steps"] == 10 and rows["action_only"]["train_steps"] == 6
+    assert rows["action_only"]["paired"]["pairs"] == 2
+    demos = read_manifest(out / "demos").to_dict()
+    assert demos["config"]["seeds"] == [1] and demos["config"]["command"] == "record"
+    assert (out / "demos" / "dataset.json").is_file()
+    curve = [p for p in table["curve"] if p["row"] == "decoupled"]
+    assert [p["step"] for p in curve] == [3, 6] and curve[0]["episodes"] == 1
+    assert (out / "curve.png").stat().st_size > 1000
+    md = (out / "table.md").read_text()
+    lo, hi = rows["decoupled"]["wilson95"]
+    assert f"{100 * rows['decoupled']['rate']:.0f} [{100 * lo:.0f}, {100 * hi:.0f}]" in md
+
+
+@pytest.mark.sim
+def test_small_study_resume_redoes_nothing(small_study, capsys):
+    spec, out = small_study
+    before = _mtimes(out)
+    capsys.readouterr()
+    assert main(["study", str(spec), "--out", str(out), "--resume"]) == 0
+    log = capsys.readouterr().out
+    assert _mtimes(out) == before
+    assert "deva-bench run" not in log and "deva-bench record" not in log and "steps of" not in log
+    assert log.count(": done (") >= 6     # demos, 2 x (stage 1 / stage 2 / eval), curve eval
