@@ -120,36 +120,71 @@ def axes_present(view: RunView) -> list[str]:
 
 
 def liberoplus_tables(view: RunView, refs: list[RefRow]) -> list[Table]:
-    """Per-axis success + Total over all perturbed episodes; and success per axis and level."""
+    """Per-axis success + Total over all perturbed episodes; and success per axis and level.
+
+    Any suite's perturbed episodes (LIBERO, Meta-World, yam, ...): one row for the run and, when
+    the episodes come from several suites or sources, one row per suite and source (official
+    LIBERO-Plus variants vs deva-bench's own axes). Published LIBERO-Plus rows only beside LIBERO."""
     pert = perturbed(view)
     if not pert:
         return []
     suites = sorted({r.key.suite for r in pert})
-    control = [r for r in view.results if L.perturbation_of(r) is None and r.key.suite in suites]
+    libero = any(L.is_libero_family(s, view.protocol(s)) for s in suites)
     axes = axes_present(view)
-    by_axis = group_by(pert, lambda r: L.perturbation_of(r)[0])
     columns = [L.axis_label(a) for a in L.AXES] + [L.axis_label(a) for a in axes if a not in L.AXES]
-    cells = []
-    for col in columns:
-        axis = next((a for a in axes if L.axis_label(a) == col), None)
-        cells.append(Cell.success(summarize(by_axis[axis])) if axis else Cell())
-    columns += ["Total", "Control"]
-    cells += [Cell.success(summarize(pert)), Cell.success(summarize(control)) if control else Cell()]
-    main = Table("libero_plus", "LIBERO-Plus success rate per perturbation axis (%)", columns,
-                 [Row(view.label, cells), *_ref_rows(refs, "libero_plus", columns)],
+    groups = group_by(pert, lambda r: (r.key.suite, L.variant_source(r)))
+
+    def row(label, eps, control_suites):
+        by_axis = group_by(eps, lambda r: L.perturbation_of(r)[0])
+        cells = []
+        for col in columns:
+            axis = next((a for a in axes if L.axis_label(a) == col), None)
+            cells.append(Cell.success(summarize(by_axis[axis])) if axis in by_axis else Cell())
+        control = [r for r in view.results if L.perturbation_of(r) is None and r.key.suite in control_suites]
+        cells += [Cell.success(summarize(eps)), Cell.success(summarize(control)) if control else Cell()]
+        return Row(label, cells)
+
+    rows = [row(view.label, pert, suites)]
+    if len(groups) > 1:
+        rows += [row(f"{s}: {src}", groups[(s, src)], [s]) for s, src in sorted(groups)]
+    columns = columns + ["Total", "Control"]
+    title = "LIBERO-Plus success rate per perturbation axis (%)" if libero else \
+        "Success rate per perturbation axis (%) (LIBERO-Plus-style axes)"
+    main = Table("libero_plus", title, columns, [*rows, *(_ref_rows(refs, "libero_plus", columns) if libero else [])],
                  [CELL_NOTE, f"Perturbed episodes from: {', '.join(suites)}. Total = all perturbed "
                   "episodes; Control = the same suites unperturbed (variant \"\")."])
-    main.notes += _unfilled_note(refs, "libero_plus")
+    sources = variant_sources_note(groups)
+    main.notes.append(sources)
+    if libero:
+        main.notes += _unfilled_note(refs, "libero_plus")
     levels = sorted({L.perturbation_of(r)[1] for r in pert}, key=lambda x: (str(type(x)), x))
     lcols = [f"L{lv}" if lv is not None else "any" for lv in levels]
-    rows = []
-    for a in axes:
-        by_level = group_by(by_axis[a], lambda r: L.perturbation_of(r)[1])
-        rows.append(Row(L.axis_label(a), [Cell.success(summarize(by_level[lv])) if lv in by_level else Cell()
-                                          for lv in levels]))
-    lvl = Table("libero_plus_levels", "LIBERO-Plus success rate per axis and level (%)", lcols, rows,
-                [CELL_NOTE], label_header="Axis")
+    per_suite = len(suites) > 1
+    lrows = []
+    for s in (suites if per_suite else [None]):
+        eps = [r for r in pert if s is None or r.key.suite == s]
+        by_axis = group_by(eps, lambda r: L.perturbation_of(r)[0])
+        for a in axes:
+            if a not in by_axis:
+                continue
+            by_level = group_by(by_axis[a], lambda r: L.perturbation_of(r)[1])
+            label = L.axis_label(a) if s is None else f"{s}: {L.axis_label(a)}"
+            lrows.append(Row(label, [Cell.success(summarize(by_level[lv])) if lv in by_level else Cell()
+                                     for lv in levels]))
+    ltitle = ("LIBERO-Plus success rate" if libero else "Success rate") + " per axis and level (%)"
+    lvl = Table("libero_plus_levels", ltitle, lcols, lrows, [CELL_NOTE, sources],
+                label_header="Axis")
     return [main, lvl]
+
+
+def variant_sources_note(groups: dict) -> str:
+    """Which perturbed episodes are official LIBERO-Plus variants and which deva-bench's own."""
+    parts = []
+    for src, what in L.VARIANT_SOURCES.items():
+        have = sorted((s, len(eps)) for (s, g), eps in groups.items() if g == src)
+        if have:
+            parts.append(f"{what}: " + ", ".join(f"{s} ({n} episodes)" for s, n in have))
+    return "Variants: " + "; ".join(parts) + "."
 
 
 def robocasa_tables(view: RunView, refs: list[RefRow]) -> list[Table]:
