@@ -15,7 +15,7 @@ It owns what every suite env does the same way:
   through :func:`suite_env_class`, which accepts only SuiteEnv subclasses.
 
 Rendering: set ``env.unwrapped.render_next = False`` before a ``step`` whose observation's images
-will not be read. A class with ``LAZY_RENDER`` (LIBERO, LIBERO-Plus, yam, Meta-World) then steps
+will not be read. A class with ``LAZY_RENDER`` (LIBERO, LIBERO-Plus, yam, Meta-World, RoboCasa) then steps
 with its cameras off (:meth:`_cameras_off`; robosuite envs: :mod:`deva_bench.envs.robosuite_cameras`,
 which the settle steps use too) and returns that observation WITHOUT an ``images`` key, so no blank or stale frame
 can be passed on as if it were one; physics, state, success and info are untouched. The flag holds

@@ -9,6 +9,11 @@ tests/test_robocasa_env.py only where ``robocasa`` is importable (skipped, and s
   ``settle_steps`` no-op steps (not counted in the horizon).
 - Observation: ``images`` (three cameras, flipped upright), ``state`` (9-dim), ``instruction``
   (RoboCasa's episode language). Action: Box(-1, 1, (12,)); a 7-dim arm action is padded.
+- Lazy rendering (``render_next = False``, issue 14) and render-free settle steps: the camera
+  sensors are blanked with :mod:`deva_bench.envs.robosuite_cameras` (as LIBERO and yam); the reset
+  itself runs outside that (a robosuite hard reset rebuilds the sensors). The adapter code path is
+  tested on a robosuite 1.4 env standing in for the kitchen (tests/test_lazy_robocasa.py); the real
+  RoboCasa env was NOT run with it.
 """
 from __future__ import annotations
 
@@ -43,6 +48,7 @@ class RoboCasaEnv(SuiteEnv):
     SIMULATOR = "robocasa"
     TEXT_CHARSET = TEXT_CHARSET
     SELECTABLE_CAMERAS = False  # robosuite.make gets the suite's cameras
+    LAZY_RENDER = True  # render_next = False: camera sensors blank for that step (robosuite_cameras)
 
     def __init__(self, suite: str = "robocasa", task: int = 0, resolution: tuple[int, int] | None = None,
                  max_steps: int | None = None, render_mode: str | None = "rgb_array"):
@@ -71,7 +77,8 @@ class RoboCasaEnv(SuiteEnv):
         self.scene = rc.scene_for_episode(self.protocol, episode)
         self.sim.layout_and_style_ids = [self.scene]
         self.sim.rng = np.random.default_rng(rc.episode_seed(s, self.task_index, episode))
-        return self.sim.reset
+        raw = self.sim.reset()  # outside _cameras_off: a hard reset rebuilds the observables' sensors
+        return lambda: raw
 
     def _reset_info(self, raw):
         self.instruction = str(self.sim.get_ep_meta().get("lang", self.task_name))
@@ -93,6 +100,11 @@ class RoboCasaEnv(SuiteEnv):
     def _outcome(self, _result):
         success = bool(self.sim._check_success())
         return float(success), success, self._info(success)
+
+    def _cameras_off(self, enabled: bool):
+        from deva_bench.envs.robosuite_cameras import cameras_off
+
+        return cameras_off(self.sim, enabled)
 
     def _image(self, raw: dict, cam: str) -> np.ndarray:
         return np.ascontiguousarray(raw[f"{cam}_image"][::-1])

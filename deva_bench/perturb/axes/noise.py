@@ -4,6 +4,11 @@ One corruption kind per episode (gaussian noise, gaussian blur, motion blur, fog
 from the key; the level sets its severity. Applied to third-person cameras by default (to every
 camera with ``cameras="all"``). Per-step randomness (gaussian noise) comes from the episode's
 generator, so the same key and trajectory give the same pixels.
+
+Lazy rendering (issue 14): a step whose observation nobody reads arrives without ``images``; the
+wrapper then draws that frame's noise anyway and throws it away (:func:`skip_frame`), so the
+generator is at the same point at every frame that IS rendered: the pixels a policy reads are
+bit-identical to rendering (and corrupting) every frame.
 """
 from __future__ import annotations
 
@@ -20,8 +25,21 @@ from deva_bench.perturb.ranges import NOISE, NOISE_KINDS
 WRIST_MARKERS = ("eye_in_hand", "wrist")
 
 
+def frame_draw(p: dict, shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray | None:
+    """The random draw corruption ``p`` takes from the episode's generator for one frame of
+    ``shape`` (gaussian noise: its noise; the other kinds draw nothing per frame: None)."""
+    return rng.normal(0.0, p["sigma"], shape) if p["kind"] == "gaussian_noise" else None
+
+
+def skip_frame(p: dict, shapes, rng: np.random.Generator) -> None:
+    """Advance ``rng`` past one unrendered frame (one draw per corrupted camera of ``shapes``)."""
+    for shape in shapes:
+        frame_draw(p, shape, rng)
+
+
 def gaussian_noise(img: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
-    return np.clip(img.astype(np.float32) + rng.normal(0.0, sigma, img.shape), 0, 255).astype(np.uint8)
+    noise = frame_draw({"kind": "gaussian_noise", "sigma": sigma}, img.shape, rng)
+    return np.clip(img.astype(np.float32) + noise, 0, 255).astype(np.uint8)
 
 
 def _kernel_1d(sigma: float) -> np.ndarray:
@@ -127,7 +145,6 @@ def corrupt(img: np.ndarray, p: dict, rng: np.random.Generator) -> np.ndarray:
 
 class NoisePerturbation(gym.ObservationWrapper):
     axis = "noise"
-    reads_every_observation = True  # a random draw per frame: lazy rendering must not skip any (issue 14)
 
     def __init__(self, env: gym.Env, protocol, cameras: str = "third_person"):
         super().__init__(env)
@@ -135,6 +152,7 @@ class NoisePerturbation(gym.ObservationWrapper):
         self.camera_scope = cameras
         self._params: dict | None = None
         self._rng: np.random.Generator | None = None
+        self._shapes: list[tuple[int, ...]] = []  # of the corrupted cameras' frames, in draw order
 
     def reset(self, *, seed=None, options=None):
         hit = episode_level(options, self.axis)
@@ -151,8 +169,13 @@ class NoisePerturbation(gym.ObservationWrapper):
     def observation(self, observation):
         if self._params is None:
             return observation
+        if "images" not in observation:  # not rendered (lazy rendering): draw as if it had been
+            skip_frame(self._params, self._shapes, self._rng)
+            return observation
         images = dict(observation["images"])
-        for cam in self._cameras(observation):
+        cams = self._cameras(observation)
+        self._shapes = [images[cam].shape for cam in cams]
+        for cam in cams:
             images[cam] = corrupt(images[cam], self._params, self._rng)
         return {**observation, "images": images}
 

@@ -12,7 +12,8 @@ the env runs), keeps it for the episodes of the same task, and answers commands 
 returns. An unread observation is not sent back (``obs`` is None in the reply), and an env that can
 skip rendering it is told by setting ``render_next`` on the unwrapped env, if it has that
 attribute (lazy rendering, issue 14; see deva_bench/envs/base.py). A wrapper with
-``reads_every_observation = True`` (e.g. an image-space perturbation) makes every observation read.
+``reads_every_observation = True`` makes every observation read (a wrapper that needs every frame;
+the noise perturbation does not: it draws an unrendered frame's noise anyway, perturb/axes/noise.py).
 """
 from __future__ import annotations
 
