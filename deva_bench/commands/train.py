@@ -22,7 +22,13 @@ def add_arguments(p):
     p.add_argument("model", help=f"what to train: {', '.join(MODELS)}")
     p.add_argument("--config", default=None, help="model config: tiny | paper | paper_robocasa | paper_yam (default: tiny, or --init's)")
     p.add_argument("--stage", type=int, choices=[1, 2], required=True, help="1: video + decoders; 2: + action expert")
-    p.add_argument("--data", required=True, help="directory of episode .npz files")
+    p.add_argument("--data", required=True,
+                   help="directory of episodes: npz (deva-bench record), or HDF5 demos (see --data-format)")
+    p.add_argument("--data-format", default="auto", choices=["auto", "npz", "cosmos_policy", "libero_hdf5"],
+                   help="layout of --data (default: detected): the project's npz episodes, the LIBERO/RoboCasa data "
+                        "published with Cosmos-Policy, or LIBERO's original HDF5 demos")
+    p.add_argument("--data-cache", default=None, metavar="DIR",
+                   help="where HDF5 demos are converted to npz episodes (once; reused while the files are unchanged)")
     p.add_argument("--init", default=None, help="checkpoint directory to start from (stage 2: the stage-1 result)")
     p.add_argument("--out", default=None, help="checkpoint directory to write (default checkpoints/deva_<config>_stage<N>)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", default=None,
@@ -53,7 +59,7 @@ def add_arguments(p):
 
 
 # flags passed on to each torchrun process as they were given (``--nproc`` itself is not)
-_VALUE_FLAGS = ("config", "stage", "data", "init", "out", "steps", "batch", "accumulate", "seed", "device",
+_VALUE_FLAGS = ("config", "stage", "data", "data_format", "data_cache", "init", "out", "steps", "batch", "accumulate", "seed", "device",
                 "threads", "log_every", "save_every", "eval", "eval_every", "variant")
 
 
@@ -79,7 +85,7 @@ def main(args) -> int:
     if args.model not in MODELS:
         raise UsageError(f"unknown model {args.model!r} to train; valid: {', '.join(MODELS)}")
     if not Path(args.data).is_dir():
-        raise UsageError(f"--data {args.data}: not a directory of episode .npz files")
+        raise UsageError(f"--data {args.data}: not a directory of episodes")
     if args.nproc < 1:
         raise UsageError(f"--nproc {args.nproc}: must be >= 1")
     if args.accumulate is not None and args.accumulate < 1:
@@ -102,5 +108,6 @@ def main(args) -> int:
     train_stage(args.stage, args.data, config=args.config, init=args.init, out=args.out, overrides=overrides or None,
                 steps=args.steps, batch=args.batch, seed=args.seed, device=args.device, log_every=args.log_every,
                 resume=args.resume, save_every=args.save_every, accumulate=args.accumulate,
-                eval_every=args.eval_every, eval_suite=args.eval, eval_args=args.eval_arg)
+                eval_every=args.eval_every, eval_suite=args.eval, eval_args=args.eval_arg,
+                data_format=args.data_format, data_cache=args.data_cache)
     return 0

@@ -530,7 +530,7 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
                 batch: int | None = None, seed: int = 0, device: str = "cpu", log_every: int = 10,
                 resume: bool = False, save_every: int | None = None, stop_after: int | None = None,
                 accumulate: int | None = None, eval_every: int | None = None, eval_suite: str | None = None,
-                eval_args=None) -> Path:
+                eval_args=None, data_format: str = "auto", data_cache: str | Path | None = None) -> Path:
     """Train ``stage`` (1 or 2) on the npz episodes in ``data``; write and return the checkpoint dir.
 
     Default ``out``: ``checkpoints/deva_<config>_stage<N>``. Progress lines go to stdout.
@@ -539,24 +539,45 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
     micro-batch of one process; a step averages ``accumulate`` of them on each of the torchrun
     processes (``WORLD_SIZE``; FSDP, :mod:`~deva_bench.models.deva.distributed`): the global batch is
     batch x accumulate x processes. ``eval_every`` / ``eval_suite`` / ``eval_args``: every N steps of
-    the stage, snapshot the weights and run ``deva-bench run SUITE`` on them in the background."""
+    the stage, snapshot the weights and run ``deva-bench run SUITE`` on them in the background.
+    ``data_format``: ``auto`` (detected), ``npz``, ``cosmos_policy`` or ``libero_hdf5``
+    (:mod:`deva_bench.datasets.readers`); the HDF5 layouts are converted once into ``data_cache``."""
+    from deva_bench.datasets.readers import FORMATS
     from deva_bench.models.deva import distributed as D
 
     data = Path(data)
     if not data.is_dir():
-        raise UsageError(f"--data {data}: not a directory of episode .npz files")
+        raise UsageError(f"--data {data}: not a directory of episodes")
+    if data_format not in ("auto", *FORMATS):
+        raise UsageError(f"--data-format {data_format!r}: unknown; valid: auto, {', '.join(FORMATS)}")
     if accumulate is not None and accumulate < 1:
         raise UsageError(f"--accumulate {accumulate}: must be >= 1")
     check_eval(eval_suite, eval_every, eval_args)
     out = Path(out or f"checkpoints/deva_{config or 'tiny'}_stage{stage}")
     d = D.init_from_env(device)
     try:
+        data = _episodes_dir(data, data_format, data_cache, d)
         return _train_stage(stage, data, out, d, config=config, init=init, overrides=overrides, steps=steps,
                             batch=batch, seed=seed, log_every=log_every, resume=resume, save_every=save_every,
                             stop_after=stop_after, accumulate=accumulate, eval_every=eval_every,
                             eval_suite=eval_suite, eval_args=eval_args)
     finally:
         D.close(d)
+
+
+def _episodes_dir(data: Path, fmt: str, cache, d) -> Path:
+    """The npz episode directory of ``data`` (:func:`deva_bench.datasets.readers.prepare`): rank 0
+    converts, the others then find the conversion done."""
+    from deva_bench.datasets.readers import prepare
+
+    if d.main:
+        path, found = prepare(data, fmt, cache)
+        if found != "npz":
+            print(f"reading {found} data from {data} as npz episodes in {path}")
+    d.barrier()
+    if not d.main:
+        path, _ = prepare(data, fmt, cache)
+    return path
 
 
 def _train_stage(stage, data, out, d, *, config, init, overrides, steps, batch, seed, log_every, resume,
