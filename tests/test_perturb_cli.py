@@ -16,7 +16,7 @@ def run_cli(*args, timeout=600, **env):
     (["libero_spatial", "--axis", "camra", "--policy", "zero"], "unknown perturbation axis 'camra': valid camera"),
     (["libero_spatial", "--axis", "camera", "--levels", "0,6", "--policy", "zero"], "out of range: valid 1..5"),
     (["libero_spatial", "--policy", "zero"], "give --axis"),
-    (["metaworld_mt10", "--axis", "layout,noise", "--policy", "zero"], "cannot perturb layout"),
+    (["metaworld_mt50_state", "--axis", "camera,layout", "--policy", "zero"], "cannot perturb camera"),
 ])
 def test_bad_input_is_one_line_exit_2(args, message, tmp_path):
     r = run_cli(*args, "--out", str(tmp_path / "run"), timeout=120)

@@ -1,4 +1,8 @@
-"""Contact sheet: a PNG grid of first frames, one row per axis, the control then one column per level."""
+"""Contact sheet: a PNG grid of first frames, one row per axis, the control then one column per level.
+
+Several suites stack their rows in one sheet (``suites_sheet``): each row is captioned with its
+suite, frames are resized to the first suite's cell size.
+"""
 from __future__ import annotations
 
 import textwrap
@@ -37,26 +41,38 @@ def first_frames(suite: str, task: int, axes, levels, seed: int = 0, episode: in
     return out
 
 
-def render_sheet(frames: dict, axes, levels, out: str | Path) -> Path:
-    """Write the grid as PNG: rows = axes, columns = control, level 1..; captions under each cell."""
+def render_sheet(frames: dict, axes, levels, out: str | Path, rows=None) -> Path:
+    """Write the grid as PNG: rows = axes, columns = control, level 1..; captions under each cell.
+
+    ``rows`` (optional): ``[(label, frames, axes)]`` blocks stacked top to bottom (several suites);
+    without it one block of ``frames`` × ``axes`` with no label."""
     from PIL import Image, ImageDraw, ImageFont
 
-    img0 = frames[""][0]
+    blocks = rows if rows is not None else [("", frames, axes)]
+    img0 = blocks[0][1][""][0]
     h, w = img0.shape[:2]
     ch = h + CELL_CAPTION_H
     cols = 1 + len(levels)
-    sheet = Image.new("RGB", (cols * w, len(axes) * ch), (255, 255, 255))
+    n_rows = sum(len(b[2]) for b in blocks)
+    sheet = Image.new("RGB", (cols * w, n_rows * ch), (255, 255, 255))
     draw = ImageDraw.Draw(sheet)
     font = ImageFont.load_default()
-    for r, axis in enumerate(axes):
-        cells = [("", "control")] + [(variant_name(axis, lvl), variant_name(axis, lvl)) for lvl in levels]
-        for c, (v, label) in enumerate(cells):
-            img, instr = frames[v]
-            sheet.paste(Image.fromarray(img), (c * w, r * ch))
-            caption = label if axis != "language" else f"{label}: {instr}"
-            lines = textwrap.wrap(caption, width=max(10, w // 6))[:3]
-            for k, line in enumerate(lines):
-                draw.text((c * w + 3, r * ch + h + 1 + 11 * k), line, fill=(0, 0, 0), font=font)
+    r = 0
+    for label, fr, block_axes in blocks:
+        for axis in block_axes:
+            cells = [("", "control")] + [(variant_name(axis, lvl), variant_name(axis, lvl)) for lvl in levels]
+            for c, (v, name) in enumerate(cells):
+                img, instr = fr[v]
+                cell = Image.fromarray(img)
+                if cell.size != (w, h):
+                    cell = cell.resize((w, h), Image.BILINEAR)
+                sheet.paste(cell, (c * w, r * ch))
+                caption = name if not label else f"{label} {name}"
+                caption = caption if axis != "language" else f"{caption}: {instr}"
+                lines = textwrap.wrap(caption, width=max(10, w // 6))[:3]
+                for k, line in enumerate(lines):
+                    draw.text((c * w + 3, r * ch + h + 1 + 11 * k), line, fill=(0, 0, 0), font=font)
+            r += 1
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     sheet.save(out)
@@ -68,3 +84,20 @@ def contact_sheet(suite: str, task: int, axes, levels, out: str | Path, seed: in
     """First frames of every axis × level of one task next to the control, as one PNG."""
     frames = first_frames(suite, task, axes, levels, seed, episode, camera, wrapper)
     return render_sheet(frames, axes, levels, out)
+
+
+def suites_sheet(sources, axes, levels, out: str | Path, seed: int = 0, episode: int = 0,
+                 wrapper: str = "deva_bench.perturb:wrap") -> Path:
+    """One sheet over several suites: ``sources`` = ``[(suite, task)]`` (or ``(suite, task, camera)``);
+    each suite gets the rows of the ``axes`` it supports, captioned with its name."""
+    from deva_bench.perturb.support import supported_axes
+    from deva_bench.protocol import load_suite
+
+    blocks = []
+    for src in sources:
+        suite, task, camera = (tuple(src) + (None,))[:3]
+        ok = supported_axes(load_suite(suite))
+        mine = tuple(a for a in axes if a in ok)
+        frames = first_frames(suite, int(task), mine, levels, seed, episode, camera, wrapper)
+        blocks.append((suite, frames, mine))
+    return render_sheet({}, (), levels, out, rows=blocks)

@@ -36,6 +36,9 @@ class VariantGate(gym.Wrapper):
             from deva_bench.perturb.support import check_supported
 
             check_supported(self.protocol, [parsed[0]])
+        from deva_bench.perturb.support import before_reset
+
+        before_reset(self.env, self.protocol)
         obs, info = self.env.reset(seed=seed, options=options)
         if parsed is None and "episode_key" in (options or {}):
             record(info, None, 0, None)

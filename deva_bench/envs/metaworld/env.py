@@ -96,6 +96,15 @@ class MetaWorldEnv(SuiteEnv):
             self._renderer = None
         super().close()
 
+    def refresh_observation(self) -> dict[str, Any]:
+        """Re-read the observation from the current sim state, as Meta-World's reset builds it
+        (previous-frame part = current frame), and re-render every camera (after a change made
+        outside ``step``, e.g. a perturbation applied after reset)."""
+        self.sim._prev_obs = self.sim._get_curr_obs_combined_no_goal()
+        raw = np.asarray(self.sim._get_obs(), dtype=np.float64)
+        self._last_raw, self._rendered = raw, True
+        return self._observation(raw)
+
     # -- helpers ---------------------------------------------------------------------------------
     def render_camera(self, camera: str) -> np.ndarray:
         """An upright image of one camera at the env's resolution (renderer made on first use)."""

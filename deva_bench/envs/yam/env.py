@@ -109,6 +109,13 @@ class YamEnv(SuiteEnv):
         success = score.score >= 1.0
         return float(score.score), success, self._info(preds, score)
 
+    def refresh_observation(self) -> dict[str, Any]:
+        """Re-read sensors and re-render every camera from the current sim state (after a change
+        made outside ``step``, e.g. a perturbation applied after reset)."""
+        raw = self.scene._get_observations(force_update=True)
+        self._last_raw, self._rendered = raw, True
+        return self._observation(raw)
+
     # -- helpers ---------------------------------------------------------------------------------
     @staticmethod
     def _image(raw: dict, cam: str) -> np.ndarray:

@@ -71,6 +71,8 @@ class LayoutPerturbation(SceneWrapper):
     changes_state = True
 
     def perturb(self, scene, rng, level):
+        if scene.TASK_LAYOUT:
+            return task_layout(scene, rng, level)
         objects = scene.movable_objects()
         d = scene.data
         table = scene.table_geoms()
@@ -151,6 +153,31 @@ class LayoutPerturbation(SceneWrapper):
                 mujoco.mju_mulQuat(q, rz, q0[n][3:7])
                 d.qpos[adr + 3:adr + 7] = q
         scene.forward()
+
+
+def task_layout(scene, rng, level) -> dict:
+    """Layout through the task's own reset (Meta-World): each block of the task's reset vector
+    (an object, fixture or goal position) shifted in xy by the level's band, re-drawn up to
+    ``MAX_TRIES`` while the hook rejects it; no valid draw: the episode's own layout, ``valid: false``.
+    (The task's reset places positions only: no yaw.)"""
+    before = scene.layout_vector()
+    blocks = scene.layout_blocks()
+    reasons = []
+    for tries in range(1, MAX_TRIES + 1):
+        shifts = {}
+        for b in blocks:
+            r = abs(band(rng, LAYOUT["shift_m"], level))
+            ang = float(rng.uniform(0, 2 * math.pi))
+            shifts[b] = np.array([r * math.cos(ang), r * math.sin(ang)])
+        valid, why, vec = scene.place_layout(shifts)
+        if valid:
+            break
+        reasons.append(why)
+    if not valid:
+        _, _, vec = scene.place_layout(None)
+    return {"mode": "task reset vector", "blocks": blocks, "vector_before": before, "vector": vec,
+            "shift_m": {b: s for b, s in shifts.items()} if valid else {}, "tries": tries, "valid": valid,
+            "rejected": reasons[:5], "resolution": f"resample up to {MAX_TRIES} through the task's own reset"}
 
 
 def _tilt_deg(q: np.ndarray, q_ref: np.ndarray) -> float:

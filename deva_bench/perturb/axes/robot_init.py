@@ -2,6 +2,8 @@
 
 Offsets are re-drawn (up to ``MAX_TRIES``) while the arm would start in contact with anything
 other than itself; after that the configuration with the fewest contacts is kept and said so.
+Then the scene hook's ``settle_robot`` (Meta-World: its hand settling with the mocap at the new
+hand position; yam: controllers re-targeted and the suite's settle steps; LIBERO: nothing).
 """
 from __future__ import annotations
 
@@ -38,6 +40,7 @@ class RobotInitPerturbation(SceneWrapper):
                 break
         n_bad, q, offs, _ = best
         self._set(scene, joints, q)
+        scene.settle_robot()  # the simulator's own settling from there (LIBERO: none)
         return {"joint_names": [j[0] for j in joints], "requested_offset_rad": offs, "q_before": q0,
                 "q": q, "applied_offset_rad": q - q0, "tries": tries, "contacts_at_start": n_bad,
                 "resolution": "resample (no contact)" if n_bad == 0 else f"kept fewest-contact draw after {MAX_TRIES}"}

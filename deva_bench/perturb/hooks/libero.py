@@ -5,23 +5,16 @@ model (and its render context) on the next reset, so nothing leaks into later ep
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import mujoco
 import numpy as np
+
+from deva_bench.perturb.hooks.mujoco_scene import Contact, MujocoScene  # noqa: F401 (Contact: re-export)
 
 ROBOT_PREFIXES = ("robot", "gripper", "mount")
 WRIST_MARKERS = ("eye_in_hand", "wrist")
 
 
-@dataclass
-class Contact:
-    geom1: int
-    geom2: int
-    dist: float
-
-
-class LiberoScene:
+class LiberoScene(MujocoScene):
     """Hook over one ``LiberoEnv`` (unwrapped) for the current episode."""
 
     def __init__(self, env, protocol):
@@ -36,11 +29,6 @@ class LiberoScene:
     def forward(self) -> None:
         self.sim.forward()
 
-    def update_cameras_lights(self) -> None:
-        """Recompute camera and light poses only (``mj_camlight``), not the kinematics: the other
-        bodies keep the poses robosuite rendered them at, so only what was changed renders differently."""
-        mujoco.mj_camlight(self.model, self.data)
-
     def refresh(self) -> dict:
         """Re-render and re-read the observation from the current state."""
         return self.env.refresh_observation()
@@ -50,12 +38,6 @@ class LiberoScene:
         a = np.asarray(self.protocol.settle_action, dtype=np.float64)
         for _ in range(int(n)):
             self.env.sim.step(a.copy())
-
-    def name(self, objtype, i: int) -> str:
-        return mujoco.mj_id2name(self.model, objtype, int(i)) or ""
-
-    def body_name(self, b: int) -> str:
-        return self.name(mujoco.mjtObj.mjOBJ_BODY, b)
 
     # -- cameras -------------------------------------------------------------------------------
     def camera_ids(self, scope: str = "third_person") -> list[tuple[str, int]]:
@@ -67,36 +49,13 @@ class LiberoScene:
             out.append((cam, mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, cam)))
         return out
 
-    def table_top_z(self) -> float:
-        lo, hi, z = self.table_top()
-        return z
+    def table_fallback(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """robosuite's table_offset/table_full_size when no table box is found."""
+        off = np.asarray(getattr(self.rs, "table_offset", (0, 0, 0.9)), dtype=float)
+        half = np.asarray(getattr(self.rs, "table_full_size", (1.0, 1.2, 0.05)), dtype=float)[:2] / 2
+        return off[:2] - half, off[:2] + half, float(off[2])
 
-    def table_top(self) -> tuple[np.ndarray, np.ndarray, float]:
-        """(xy min, xy max, top z) of the table's collision box the objects rest on (world-aligned
-        bounds of a possibly rotated box); falls back to robosuite's table_offset/table_full_size."""
-        m, d = self.model, self.data
-        touched = {g for c in self.contacts() for g in (c.geom1, c.geom2)}
-        best = None
-        for g in sorted(self.table_geoms()):
-            if m.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX or m.geom_contype[g] == 0:
-                continue
-            ext = np.abs(d.geom_xmat[g].reshape(3, 3)) @ m.geom_size[g]
-            pos = d.geom_xpos[g]
-            cand = (g in touched, float(pos[2] + ext[2]), pos[:2] - ext[:2], pos[:2] + ext[:2])
-            if best is None or cand[:2] > best[:2]:
-                best = cand
-        if best is None:
-            off = np.asarray(getattr(self.rs, "table_offset", (0, 0, 0.9)), dtype=float)
-            half = np.asarray(getattr(self.rs, "table_full_size", (1.0, 1.2, 0.05)), dtype=float)[:2] / 2
-            return off[:2] - half, off[:2] + half, float(off[2])
-        return best[2], best[3], best[1]
-
-    # -- contacts ------------------------------------------------------------------------------
-    def contacts(self) -> list[Contact]:
-        d = self.data
-        return [Contact(int(d.contact[i].geom1), int(d.contact[i].geom2), float(d.contact[i].dist))
-                for i in range(d.ncon)]
-
+    # -- robot ---------------------------------------------------------------------------------
     def is_robot_body(self, b: int) -> bool:
         return self.body_name(b).startswith(ROBOT_PREFIXES)
 
@@ -104,22 +63,31 @@ class LiberoScene:
         m = self.model
         return {g for g in range(m.ngeom) if self.is_robot_body(m.geom_bodyid[g])}
 
-    # -- robot ---------------------------------------------------------------------------------
     def arm_joints(self) -> list[tuple[str, int, int, np.ndarray]]:
         """(name, qpos address, dof address, range) of the robot's arm joints."""
         m = self.model
         out = []
-        for jname in self.rs.robots[0].robot_joints:
+        for jname in self.arm_joint_names():
             j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, jname)
             out.append((jname, int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j]), np.array(m.jnt_range[j])))
         return out
 
+    def arm_joint_names(self) -> list[str]:
+        return list(self.rs.robots[0].robot_joints)
+
     # -- objects -------------------------------------------------------------------------------
+    def scene_objects(self) -> dict:
+        """robosuite's movable objects by name (LIBERO: ``objects_dict``)."""
+        return dict(getattr(self.rs, "objects_dict", {}))
+
+    def fixture_names(self) -> list[str]:
+        return list(getattr(self.rs, "fixtures_dict", {}))
+
     def movable_objects(self) -> dict[str, dict]:
         """Objects with a free joint: name → {body, qpos address, geoms}."""
         m = self.model
         out = {}
-        for name, obj in getattr(self.rs, "objects_dict", {}).items():
+        for name, obj in self.scene_objects().items():
             b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, obj.root_body)
             for jname in obj.joints:
                 j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, jname)
@@ -131,19 +99,11 @@ class LiberoScene:
                     break
         return out
 
-    def table_geoms(self) -> set[int]:
-        """Geoms of the table (any body whose name or whose root body's name says "table")."""
-        m = self.model
-        return {g for g in range(m.ngeom)
-                if "table" in self.body_name(m.geom_bodyid[g]).lower()
-                or "table" in self.body_name(m.body_rootid[m.geom_bodyid[g]]).lower()
-                or "table" in self.name(mujoco.mjtObj.mjOBJ_GEOM, g).lower()}
-
     # -- background ----------------------------------------------------------------------------
     def background_materials(self) -> list[int]:
         """Materials of the arena's geoms (floor, walls, table): not robot, object or fixture."""
         m = self.model
-        owned = [*getattr(self.rs, "objects_dict", {}), *getattr(self.rs, "fixtures_dict", {})]
+        owned = [*self.scene_objects(), *self.fixture_names()]
         mats = []
         for g in range(m.ngeom):
             body = self.body_name(m.geom_bodyid[g])

@@ -1,0 +1,181 @@
+"""Scene axes on Meta-World and yam (issue 18, item 2): the same axes, levels and draws as on
+LIBERO through one hook per simulator; a matched control that stays bit-identical (their models
+survive resets, so what an axis wrote is undone); visual axes never change physics; and the
+scripted experts (privileged state) are untouched by visual axes but not by physics axes."""
+import numpy as np
+import pytest
+
+from deva_bench.protocol import load_suite
+from deva_bench.runner.episode import episode_info, reset_options
+from deva_bench.types import EpisodeKey
+
+SCENE = ("camera", "lighting", "robot_init", "layout", "background")
+VISUAL = ("camera", "lighting", "background")
+PHYSICS = ("robot_init", "layout")
+
+
+def test_every_axis_is_supported_on_metaworld_and_yam():
+    from deva_bench.perturb.support import check_supported, supported_axes
+    from deva_bench.perturb.variants import AXES
+
+    for suite in ("metaworld_mt10", "yam"):
+        assert set(supported_axes(load_suite(suite))) == set(AXES)
+        check_supported(load_suite(suite), AXES)
+    # a camera-less suite: no image axis (nothing would see it), physics and language still
+    assert supported_axes(load_suite("yam_state")) == ("robot_init", "language", "layout")
+
+
+def _env(suite, task, **kw):
+    from deva_bench.runner.envs import make_env
+
+    proto = load_suite(suite)
+    return proto, make_env(proto, task, kw, ("deva_bench.perturb:wrap",))
+
+
+def _reset(env, proto, task, variant, episode=0, seed=0):
+    key = EpisodeKey(proto.name, task, seed, episode, variant)
+    return env.reset(seed=seed, options=reset_options(proto, key))
+
+
+def _physics(obs):
+    """The privileged physical state of an observation (Meta-World sim_obs; yam poses)."""
+    if "sim_obs" in obs:
+        return np.asarray(obs["sim_obs"])
+    return np.concatenate([np.ravel(v) for _, v in sorted(obs["privileged"].items())])
+
+
+def _rollout(env, proto, task, variant, policy, steps, episode=0):
+    """(success, steps, physical states per step) of ``policy`` on one episode; images not rendered."""
+    obs, info = _reset(env, proto, task, variant, episode)
+    key = EpisodeKey(proto.name, task, 0, episode, variant)
+    policy.reset(0, episode_info(proto, key, obs["instruction"]))
+    states = [_physics(obs)]
+    success = False
+    for t in range(steps):
+        env.unwrapped.render_next = False
+        a = policy.act([0], [obs])[0][0]
+        obs, _, success, trunc, _ = env.step(a)
+        states.append(_physics(obs))
+        if success:
+            break
+    return bool(success), t + 1, np.stack(states), info["episode_extra"]["perturbation"]
+
+
+@pytest.fixture(scope="module")
+def mw():
+    pytest.importorskip("metaworld")
+    proto, env = _env("metaworld_mt10", 2)  # pick-place-v3
+    yield proto, env
+    env.close()
+
+
+@pytest.mark.sim
+def test_metaworld_every_scene_axis_acts_and_the_control_stays_identical(mw):
+    proto, env = mw
+    c0, _ = _reset(env, proto, 2, "")
+    for axis in SCENE:
+        obs, info = _reset(env, proto, 2, f"{axis}:3")
+        p = info["episode_extra"]["perturbation"]
+        assert (p["axis"], p["level"]) == (axis, 3) and p["params"]
+        again, info2 = _reset(env, proto, 2, f"{axis}:3")  # deterministic from the episode key
+        assert info2["episode_extra"]["perturbation"] == p
+        assert np.array_equal(again["images"]["corner2"], obs["images"]["corner2"])
+        img_diff = np.abs(obs["images"]["corner2"].astype(int) - c0["images"]["corner2"]).mean()
+        if axis in VISUAL:
+            assert img_diff > 1.0, axis
+            assert np.array_equal(obs["sim_obs"], c0["sim_obs"]) and np.array_equal(obs["state"], c0["state"])
+        else:
+            assert not np.allclose(obs["sim_obs"], c0["sim_obs"], atol=1e-3), axis
+        # the next control is the control: Meta-World keeps its model, the hook restored it
+        c1, info_c = _reset(env, proto, 2, "")
+        assert info_c["episode_extra"]["perturbation"] is None
+        assert np.array_equal(c1["images"]["corner2"], c0["images"]["corner2"]), axis
+        assert np.array_equal(c1["sim_obs"], c0["sim_obs"]), axis
+    # layout moved the task's own reset vector, robot_init the arm (hand elsewhere, settled)
+    _, info = _reset(env, proto, 2, "layout:5")
+    lp = info["episode_extra"]["perturbation"]["params"]
+    assert lp["valid"] and not np.allclose(lp["vector"], lp["vector_before"])
+    obs, info = _reset(env, proto, 2, "robot_init:5")
+    rp = info["episode_extra"]["perturbation"]["params"]
+    assert np.all((np.abs(rp["requested_offset_rad"]) >= 0.22) & (np.abs(rp["requested_offset_rad"]) <= 0.30))
+    assert np.linalg.norm(obs["sim_obs"][:3] - c0["sim_obs"][:3]) > 0.01  # the hand starts elsewhere, settled
+    assert np.allclose(obs["sim_obs"][:3], obs["sim_obs"][18:21])  # previous-frame part as a reset makes it
+
+
+@pytest.mark.sim
+def test_metaworld_expert_visual_axes_identical_physics_axes_not(mw):
+    """The scripted expert reads privileged state: camera/lighting/background give the very same
+    trajectory as the control; robot_init/layout at level 5 change the states and the outcome."""
+    from deva_bench.policy.scripted import ScriptedPolicy
+
+    proto, env = mw
+    policy = ScriptedPolicy()
+    steps = 150
+    outcome = {axis: [] for axis in PHYSICS}
+    for episode in (0, 1):
+        ok0, n0, s0, _ = _rollout(env, proto, 2, "", policy, steps, episode)
+        assert ok0  # the expert solves the control
+        for axis in VISUAL:
+            ok, n, s, p = _rollout(env, proto, 2, f"{axis}:5", policy, steps, episode)
+            assert p["axis"] == axis
+            assert (ok, n) == (ok0, n0) and np.array_equal(s, s0), (axis, episode)
+        for axis in PHYSICS:
+            ok, n, s, p = _rollout(env, proto, 2, f"{axis}:5", policy, steps, episode)
+            assert p["axis"] == axis
+            assert not np.allclose(s[0], s0[0], atol=1e-3), (axis, episode)  # starts elsewhere
+            outcome[axis].append((ok, n) != (ok0, n0))
+    for axis, changed in outcome.items():  # success lost or reached at another step
+        assert any(changed), f"{axis}:5 left the expert's outcome unchanged on every episode"
+
+
+@pytest.fixture(scope="module")
+def yam():
+    pytest.importorskip("robosuite")
+    proto, env = _env("yam", 0, cameras=("head",))  # handover, one camera (faster)
+    yield proto, env
+    env.close()
+
+
+@pytest.mark.sim
+def test_yam_scene_axes_control_restored_and_expert(yam):
+    from deva_bench.policy.yam_scripted import YamScriptedExpert
+
+    proto, env = yam
+    c0, _ = _reset(env, proto, 0, "")
+    for axis in SCENE:
+        obs, info = _reset(env, proto, 0, f"{axis}:4")
+        assert info["episode_extra"]["perturbation"]["axis"] == axis
+        diff = np.abs(obs["images"]["head"].astype(int) - c0["images"]["head"]).mean()
+        if axis in VISUAL:
+            assert diff > 1.0 and np.array_equal(_physics(obs), _physics(c0)), axis
+        else:
+            assert not np.allclose(_physics(obs), _physics(c0), atol=1e-3), axis
+        c1, _ = _reset(env, proto, 0, "")  # soft reset keeps the model: restored before it
+        assert np.array_equal(c1["images"]["head"], c0["images"]["head"]), axis
+        assert np.array_equal(_physics(c1), _physics(c0)), axis
+    expert = YamScriptedExpert("full")
+    ok0, n0, s0, _ = _rollout(env, proto, 0, "", expert, 40)
+    ok, n, s, _ = _rollout(env, proto, 0, "camera:5", expert, 40)
+    assert (ok, n) == (ok0, n0) and np.array_equal(s, s0)
+    ok, n, s, _ = _rollout(env, proto, 0, "robot_init:5", expert, 40)
+    k = min(len(s), len(s0))
+    assert not np.allclose(s[:k], s0[:k], atol=1e-3)
+
+
+def test_contact_sheet_stacks_suites_with_captions_and_resized_cells(tmp_path):
+    """Several suites in one sheet: a block of rows each, captioned, cells at the first suite's size."""
+    from PIL import Image
+
+    from deva_bench.perturb.sheet import CELL_CAPTION_H, render_sheet
+
+    big = {"": (np.zeros((32, 40, 3), np.uint8), "x"), "camera:1": (np.full((32, 40, 3), 50, np.uint8), "x")}
+    small = {"": (np.full((16, 20, 3), 100, np.uint8), "y"), "camera:1": (np.full((16, 20, 3), 150, np.uint8), "y"),
+             "layout:1": (np.full((16, 20, 3), 200, np.uint8), "y")}
+    out = render_sheet({}, (), (1,), tmp_path / "s.png",
+                       rows=[("libero_spatial", big, ("camera",)), ("metaworld_mt10", small, ("camera", "layout"))])
+    img = np.asarray(Image.open(out).convert("RGB"))
+    ch = 32 + CELL_CAPTION_H
+    assert img.shape == (3 * ch, 2 * 40, 3)
+    assert (img[ch:ch + 32, :40] == 100).all() and (img[ch:ch + 32, 40:] == 150).all()  # resized to 32x40
+    assert (img[2 * ch:2 * ch + 32, 40:] == 200).all()
+    assert (img[ch + 32:2 * ch, :40] < 255).any()  # caption drawn
