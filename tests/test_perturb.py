@@ -99,14 +99,11 @@ def test_noise_kinds_change_pixels_deterministically_and_grow_with_level():
 
 def test_supported_axes_per_simulator():
     assert supported_axes(load_suite("libero_spatial")) == AXES
-    mw = load_suite("metaworld_mt10")
-    assert set(supported_axes(mw)) == {"noise", "language"}
-    with pytest.raises(UsageError, match="cannot perturb layout.*supported axes there are"):
-        check_supported(mw, ["noise", "layout"])
-    state_only = load_suite("metaworld_mt50_state")  # no cameras: noise would be a silent no-op
-    assert supported_axes(state_only) == ("language",)
-    with pytest.raises(UsageError, match="cannot perturb noise"):
-        check_supported(state_only, ["noise"])
+    assert supported_axes(load_suite("metaworld_mt10")) == AXES  # scene hook: deva_bench/perturb/hooks/metaworld.py
+    state_only = load_suite("metaworld_mt50_state")  # no cameras: image axes would be a silent no-op
+    assert supported_axes(state_only) == ("robot_init", "language", "layout")
+    with pytest.raises(UsageError, match="cannot perturb noise, camera.*supported axes there are"):
+        check_supported(state_only, ["noise", "camera", "layout"])
 
 
 def test_import_is_light():

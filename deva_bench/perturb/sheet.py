@@ -88,16 +88,17 @@ def contact_sheet(suite: str, task: int, axes, levels, out: str | Path, seed: in
 
 def suites_sheet(sources, axes, levels, out: str | Path, seed: int = 0, episode: int = 0,
                  wrapper: str = "deva_bench.perturb:wrap") -> Path:
-    """One sheet over several suites: ``sources`` = ``[(suite, task)]`` (or ``(suite, task, camera)``);
-    each suite gets the rows of the ``axes`` it supports, captioned with its name."""
+    """One sheet over several suites: ``sources`` = ``[(suite, task)]``, optionally
+    ``(suite, task, camera, axes)`` (that suite's own axes instead of ``axes``); each suite gets the
+    rows of the axes it supports, captioned with its name."""
     from deva_bench.perturb.support import supported_axes
     from deva_bench.protocol import load_suite
 
     blocks = []
     for src in sources:
-        suite, task, camera = (tuple(src) + (None,))[:3]
+        suite, task, camera, own = (tuple(src) + (None, None))[:4]
         ok = supported_axes(load_suite(suite))
-        mine = tuple(a for a in axes if a in ok)
+        mine = tuple(a for a in (own or axes) if a in ok)
         frames = first_frames(suite, int(task), mine, levels, seed, episode, camera, wrapper)
         blocks.append((suite, frames, mine))
     return render_sheet({}, (), levels, out, rows=blocks)
