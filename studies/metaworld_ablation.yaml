@@ -54,5 +54,6 @@ curve:
   variants: [decoupled, unified]
   steps: [200, 400]       # intermediate stage-2 checkpoints of the same training
   rollouts: 4             # per task (fewer than the final point)
+guidance_figure: decoupled_both   # predicted vs target maps on a held-out demo frame + decoder losses
 latency:
   n: 10

@@ -17,6 +17,7 @@ from deva_bench.study.spec import Study, get_variant
 from deva_bench.study.table import paired, run_summary, write_table
 
 STUDY_FILE = "study.json"
+PRESENTATION = ("description", "guidance_figure")   # may change on --resume: they change no result
 
 
 def _log(msg: str) -> None:
@@ -31,7 +32,7 @@ def prepare_out(study: Study, out: Path, resume: bool) -> None:
             raise UsageError(f"--out {out} already holds a study: pass --resume to continue it")
         old = json.loads(stored.read_text(encoding="utf-8"))
         new = study.to_json()
-        changed = [k for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+        changed = [k for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k) and k not in PRESENTATION]
         if changed:
             raise UsageError(f"--resume: the study in {out} differs in {', '.join(changed)}; use another --out")
     elif out.is_dir() and any(out.iterdir()) and not resume:
@@ -88,11 +89,26 @@ def run_study(study: Study, out: str | Path, resume: bool = False, lock: str | N
                                out / "curve" / row.name / f"step_{k}", study.curve_rollouts, lock, _log,
                                f"curve {row.name} step {k}")
         steps.latency(study, ckpt, out / "latency" / f"{row.name}.json", _log)
+    if study.guidance_figure and (not rows or study.guidance_figure in rows):
+        _guidance(study, out)
     table = build_table(study, out)
     write_table(table, out)
     _log(f"wrote {out / 'table.md'} and table.json ({sum(r['status'] == 'done' for r in table['rows'])} of "
          f"{len(table['rows'])} rows done)")
     return table
+
+
+def _guidance(study: Study, out: Path) -> None:
+    """``guidance.png`` + ``guidance.json``: predicted vs target maps and held-out decoder losses."""
+    dest = out / "guidance.json"
+    ckpt = out / "work" / study.guidance_figure / "stage2"
+    if dest.is_file() or steps._finished(ckpt, 2) is None:
+        return
+    from deva_bench.study.guidance import guidance_figure
+
+    res = guidance_figure(ckpt, out / "demos", out / "guidance.png")
+    dest.write_text(json.dumps(res, indent=1) + "\n", encoding="utf-8")
+    _log(f"wrote {out / 'guidance.png'}")
 
 
 def _complete(run_dir: Path) -> bool:
@@ -154,5 +170,7 @@ def build_table(study: Study, out: Path) -> dict:
         if final["status"] == "done":
             curve.append({"row": name, "step": study.stage2_steps, "run": final["run"], "successes": final["successes"],
                           "episodes": final["episodes"], "rate": final["rate"], "wilson95": final["wilson95"]})
-    return {"format": "deva-bench/study-v1", "study": study.to_json(), "demos": {"run": str(out / "demos"),
+    guidance = out / "guidance.json"
+    return {"guidance": json.loads(guidance.read_text(encoding="utf-8")) if guidance.is_file() else None,
+            "format": "deva-bench/study-v1", "study": study.to_json(), "demos": {"run": str(out / "demos"),
             "episodes": n_demos}, "rows": rows, "curve": curve, "command": " ".join(sys.argv)}

@@ -15,7 +15,7 @@ from deva_bench.errors import UsageError, suggest
 
 NAME = re.compile(r"^[a-z0-9][a-z0-9_]*$")
 TOP = ("name", "description", "suite", "tasks", "max_steps", "demos", "eval", "train", "reference",
-       "variants", "baselines", "curve", "latency")
+       "variants", "baselines", "curve", "latency", "guidance_figure")
 DEMOS = ("policy", "seeds", "rollouts", "policy_args", "guidance")
 EVAL = ("seeds", "rollouts", "policy_args")
 TRAIN = ("config", "stage1_steps", "stage2_steps", "batch", "seed", "threads", "save_every")
@@ -64,6 +64,7 @@ class Study:
     curve_steps: tuple[int, ...]
     curve_rollouts: int
     latency_n: int
+    guidance_figure: str | None = None   # a variant row with a decoder: predicted vs target maps + losses
 
     def row(self, name: str) -> Row:
         return next(r for r in self.rows if r.name == name)
@@ -228,6 +229,16 @@ def parse_study(doc: Any, source: str = "study") -> Study:
     if cv and not steps:
         raise UsageError("curve: give steps (intermediate stage-2 steps to evaluate)")
     max_steps = _int(doc, "max_steps", "max_steps", default=None) if doc.get("max_steps") is not None else None
+    figure = doc.get("guidance_figure")
+    if figure is not None:
+        row = next((r for r in rows if r.name == figure and r.kind == "variant"), None)
+        if row is None:
+            raise UsageError(f"guidance_figure: {figure!r} is not a variant.{suggest(str(figure), variants)}")
+        from deva_bench.models.deva.config import get_config, override
+
+        cfg = override(get_config(config), list(row.overrides))
+        if not (cfg.affordance.enabled or cfg.depth.enabled):
+            raise UsageError(f"guidance_figure: variant {figure!r} has neither decoder")
     return Study(
         name=name, description=str(doc.get("description") or ""), suite=suite, tasks=tasks,
         max_steps=max_steps, demo_policy=demo_policy, demo_seeds=demo_seeds,
@@ -239,7 +250,8 @@ def parse_study(doc: Any, source: str = "study") -> Study:
         threads=_int(tr, "threads", "train", 1), save_every=_int(tr, "save_every", "train", 50, low=0),
         reference=reference, rows=tuple(rows), curve_variants=cv, curve_steps=tuple(steps),
         curve_rollouts=_int(curve, "rollouts", "curve", ev["rollouts"]),
-        latency_n=_int(_keys(doc.get("latency") or {}, LATENCY, "latency"), "n", "latency", 10))
+        latency_n=_int(_keys(doc.get("latency") or {}, LATENCY, "latency"), "n", "latency", 10),
+        guidance_figure=figure)
 
 
 def get_variant(row: Row) -> str:

@@ -14,13 +14,19 @@ from deva_bench.scoring.intervals import wilson_interval
 from deva_bench.store import read_episodes
 
 
+def _task_name(suite: str, index: int) -> str:
+    from deva_bench.protocol import resolve_suites
+
+    return resolve_suites(suite)[0].tasks[index]
+
+
 def run_summary(run_dir: Path) -> dict:
     """Successes, episodes (errors excluded), Wilson interval and per-task rates of one run folder."""
     res = [r for r in read_episodes(run_dir) if r.error is None]
     n, k = len(res), sum(1 for r in res if r.success)
     tasks: dict[str, list[int]] = {}
     for r in res:
-        t = tasks.setdefault(r.key.task, [0, 0])
+        t = tasks.setdefault(_task_name(r.key.suite, r.key.task), [0, 0])
         t[0] += int(r.success)
         t[1] += 1
     errors = sum(1 for r in read_episodes(run_dir) if r.error is not None)
@@ -53,7 +59,7 @@ def render_markdown(table: dict) -> str:
     """The table as markdown (``table.md``)."""
     s = table["study"]
     lines = [f"# Study {s['name']}", "", s.get("description") or "", "",
-             f"Suite {s['suite']}, tasks {', '.join(s['tasks'])}; step cap {s['max_steps'] or 'the protocol'}s. "
+             f"Suite {s['suite']}, tasks {', '.join(s['tasks'])}; step cap {s['max_steps'] or 'protocol'} steps. "
              f"Demos: {table['demos']['episodes']} successful {s['demo_policy']} episodes (seeds {s['demo_seeds']}, "
              f"{s['demo_rollouts']} per task). Held-out: seeds {s['eval_seeds']}, {s['eval_rollouts']} episodes per "
              f"task per row. Budget per variant: stage 1 {s['stage1_steps']} + stage 2 {s['stage2_steps']} steps "
@@ -85,6 +91,15 @@ def render_markdown(table: dict) -> str:
                                     [[p["row"], p["step"], _pct(p["rate"], p["wilson95"]), p["episodes"]]
                                      for p in table["curve"]]))
         lines += ["", "![success against training steps](curve.png)"]
+    g = table.get("guidance")
+    if g:
+        hl = g["heldout_losses"]
+        lines += ["", f"Guidance decoders of `{g['checkpoint']}`, stage 1 ({hl.get('steps')} steps), on "
+                  f"{hl.get('heldout_episodes')} held-out demo episodes: untrained -> trained loss:", ""]
+        lines.append(markdown_table(["loss", "untrained", "trained"],
+                                    [[k, hl[k]["untrained"], hl[k]["trained"]] for k in ("affordance", "depth", "video")
+                                     if k in hl]))
+        lines += ["", f"![predicted vs target maps on held-out episode {g['episode']}, step {g['step']}](guidance.png)"]
     lines += ["", "Latency: median seconds of one action chunk (`bench --mode deva` code, "
               f"{s['threads']} thread(s), on this machine under its load at the time). Training minutes are wall "
               "time on the same shared machine."]
