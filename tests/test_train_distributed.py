@@ -138,7 +138,7 @@ def test_bad_distributed_options_exit_2_before_anything_is_written(tmp_path, cap
                        (["--eval-every", "5"], "--eval-every N"), (["--eval", "no_such_suite", "--eval-every", "2"],
                                                                   "unknown suite"),
                        (["--eval", "libero_spatial", "--eval-every", "2", "--eval-arg=--bogus"], "--bogus"),
-                       (["--eval", "libero_spatial", "--eval-every", "2", "--eval-arg=--policy=x"], "sets the policy")):
+                       (["--eval", "libero_spatial", "--eval-every", "2", "--eval-arg=--policy-arg=checkpoint=x"], "sets the policy")):
         assert cli(base + extra) == 2, extra
         err = capsys.readouterr().err
         assert msg in err and len(err.strip().splitlines()) == 1, err

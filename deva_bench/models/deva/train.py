@@ -473,7 +473,8 @@ def check_eval(suite: str | None, every: int | None, args=None) -> None:
     from deva_bench.protocol import resolve_suites
 
     resolve_suites(suite)       # an unknown suite is a UsageError naming the valid ones
-    bad = [a for a in (args or []) if a.split("=", 1)[0] in ("--policy", "--policy-arg", "--out", "--resume")]
+    bad = [a for a in (args or []) if a.split("=", 1)[0] in ("--policy", "--out", "--resume")
+           or a.startswith("--policy-arg=checkpoint=")]
     if bad:
         raise UsageError(f"--eval-arg {bad[0]}: the training sets the policy, its checkpoint and --out itself")
     import contextlib as _c
