@@ -19,13 +19,14 @@ SMALL = {
     "train": {"config": "tiny", "stage1_steps": 4, "stage2_steps": 6, "batch": 2, "threads": 1, "save_every": 0},
     "reference": "decoupled",
     "variants": {
-        "decoupled": {"set": ["affordance.enabled=false", "depth.enabled=false", "tokenizer.steps=3"]},
+        "decoupled": {"set": ["depth.enabled=false", "tokenizer.steps=3"]},      # + affordance decoder
         "action_only": {"variant": "action_only",
                         "set": ["affordance.enabled=false", "depth.enabled=false", "tokenizer.steps=3"]},
     },
     "baselines": {"missing": {"policy": "random", "policy_args": {"path": "/nonexistent/deva-study-ckpt"}}},
     "curve": {"variants": ["decoupled"], "steps": [3], "rollouts": 1},
     "latency": {"n": 1},
+    "guidance_figure": "decoupled",
 }
 
 
@@ -59,6 +60,7 @@ def test_bad_values_are_one_line_errors(tmp_path, capsys):
          "variants.u", "decoders")        # the config's own check: unified needs the decoders off
     _bad(tmp_path, capsys, {**SMALL, "reference": "decoupeld"}, "reference", "Did you mean 'decoupled'")
     _bad(tmp_path, capsys, {**SMALL, "curve": {"variants": ["action_only"], "steps": [3]}}, "action_only")
+    _bad(tmp_path, capsys, {**SMALL, "guidance_figure": "action_only"}, "guidance_figure", "neither decoder")
     _bad(tmp_path, capsys, {**SMALL, "curve": {"variants": ["decoupled"], "steps": [6]}}, "curve.steps")
     _bad(tmp_path, capsys, {**SMALL, "baselines": {"b": {"policy": "randum"}}}, "randum", "'random'")
     p = tmp_path / "broken.yaml"
@@ -124,6 +126,9 @@ def test_small_study_table_matches_the_run_folders(small_study):
     curve = [p for p in table["curve"] if p["row"] == "decoupled"]
     assert [p["step"] for p in curve] == [3, 6] and curve[0]["episodes"] == 1
     assert (out / "curve.png").stat().st_size > 1000
+    g = table["guidance"]
+    assert g["heldout_losses"]["affordance"]["untrained"] > 0 and "depth" not in g["heldout_losses"]
+    assert (out / "guidance.png").stat().st_size > 1000
     md = (out / "table.md").read_text()
     lo, hi = rows["decoupled"]["wilson95"]
     assert f"{100 * rows['decoupled']['rate']:.0f} [{100 * lo:.0f}, {100 * hi:.0f}]" in md
@@ -139,3 +144,19 @@ def test_small_study_resume_redoes_nothing(small_study, capsys):
     assert _mtimes(out) == before
     assert "deva-bench run" not in log and "deva-bench record" not in log and "steps of" not in log
     assert log.count(": done (") >= 6     # demos, 2 x (stage 1 / stage 2 / eval), curve eval
+
+
+@pytest.mark.sim
+def test_small_study_resume_takes_new_rows_but_not_changed_ones(small_study, tmp_path, capsys):
+    _, out = small_study
+    before = _mtimes(out)
+    more = {**SMALL, "baselines": {**SMALL["baselines"], "later": {"policy": "random", "policy_args": {"path": "/nope2"}}}}
+    assert main(["study", str(_write(tmp_path, more)), "--out", str(out), "--resume"]) == 0
+    rows = {r["name"]: r for r in json.loads((out / "table.json").read_text())["rows"]}
+    assert rows["later"]["status"].startswith("not available") and rows["decoupled"]["status"] == "done"
+    changed = {**SMALL, "variants": {**SMALL["variants"], "decoupled": {"set": ["depth.enabled=false",
+                                                                                "tokenizer.steps=4"]}}}
+    capsys.readouterr()
+    assert main(["study", str(_write(tmp_path, changed, "c.yaml")), "--out", str(out), "--resume"]) == 2
+    assert "row decoupled" in capsys.readouterr().err
+    assert _mtimes(out) == before

@@ -32,7 +32,11 @@ def prepare_out(study: Study, out: Path, resume: bool) -> None:
             raise UsageError(f"--out {out} already holds a study: pass --resume to continue it")
         old = json.loads(stored.read_text(encoding="utf-8"))
         new = study.to_json()
-        changed = [k for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k) and k not in PRESENTATION]
+        changed = [k for k in sorted(set(old) | set(new))
+                   if old.get(k) != new.get(k) and k not in PRESENTATION and k != "rows"]
+        old_rows = {r["name"]: r for r in old.get("rows") or []}
+        changed += [f"row {r['name']}" for r in new["rows"]           # new rows may be added (e.g. a baseline)
+                    if r["name"] in old_rows and {**old_rows[r["name"]], "description": ""} != {**r, "description": ""}]
         if changed:
             raise UsageError(f"--resume: the study in {out} differs in {', '.join(changed)}; use another --out")
     elif out.is_dir() and any(out.iterdir()) and not resume:

@@ -108,7 +108,18 @@ def _finished(ckpt: Path, stage: int) -> dict | None:
     return meta if stage in (meta.get("stages_done") or []) else None
 
 
-def _check_budget(ckpt: Path, meta: dict, stage: int, steps: int, batch: int) -> None:
+def _check_budget(ckpt: Path, meta: dict, stage: int, steps: int, batch: int, row: Row | None = None,
+                  config: str = "tiny") -> None:
+    """A finished checkpoint is this row's: its budget and its switches (``meta.variant``) match."""
+    if row is not None:
+        from deva_bench.models.deva.config import get_config, override
+
+        want = override(get_config(config), list(row.overrides)).summary()
+        got = meta.get("variant") or {}
+        diff = [k for k in want if k in got and got[k] != want[k]]
+        if diff:
+            raise UsageError(f"{ckpt}: trained with {', '.join(f'{k}={got[k]}' for k in diff)}, row {row.name!r} "
+                             f"says {', '.join(f'{k}={want[k]}' for k in diff)}; use another --out (or delete it)")
     rec = meta.get(f"stage{stage}") or {}
     if rec.get("steps") != steps or rec.get("batch") != batch:
         raise UsageError(f"{ckpt}: trained with {rec.get('steps')} steps x batch {rec.get('batch')}, the study says "
@@ -155,7 +166,7 @@ def train_row(study: Study, row: Row, out: Path, demos: Path, log, curve: bool =
             meta = _finished(s1, 1)
         else:
             log(f"train {row.name} stage 1: done ({s1})")
-        _check_budget(s1, meta, 1, study.stage1_steps, study.batch)
+        _check_budget(s1, meta, 1, study.stage1_steps, study.batch, row, study.config)
         init = s1
     s2 = work / "stage2"
     meta = _finished(s2, 2)
@@ -187,7 +198,7 @@ def train_row(study: Study, row: Row, out: Path, demos: Path, log, curve: bool =
         train_stage(2, demos, out=s2, steps=study.stage2_steps, resume=resume, **({} if resume else fresh), **common)
         _add_time(work, "stage2", time.perf_counter() - t0)
         meta = _finished(s2, 2)
-    _check_budget(s2, meta, 2, study.stage2_steps, study.batch)
+    _check_budget(s2, meta, 2, study.stage2_steps, study.batch, row, study.config)
     return s2
 
 
