@@ -554,6 +554,10 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
     if accumulate is not None and accumulate < 1:
         raise UsageError(f"--accumulate {accumulate}: must be >= 1")
     check_eval(eval_suite, eval_every, eval_args)
+    if config and not resume:
+        from deva_bench.models.deva.config import get_config
+
+        get_config(config)          # an unknown config name before the data is read
     out = Path(out or f"checkpoints/deva_{config or 'tiny'}_stage{stage}")
     d = D.init_from_env(device)
     try:
