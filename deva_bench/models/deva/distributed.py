@@ -10,8 +10,8 @@ parameter, its gradient and its AdamW moments live as 1/N slices) to each video 
 layer, then to the whole model; ``losses`` and ``sample_video`` are registered as forward methods,
 so they all-gather what they need. Parameters frozen in the phase (tokenizer, text encoder,
 stage-2 decoders) are left out of the sharding: replicated, never reduced. On CUDA the gathered
-parameters are bf16 and gradients reduced in fp32 (``MixedPrecisionPolicy``), on CPU everything is
-fp32.
+parameters are bf16 and gradients reduced in fp32 (``MixedPrecisionPolicy``; inputs are not cast,
+bf16 autocast does the matmuls as in one process), on CPU everything is fp32.
 
 Checkpoints stay in the single-process format of :mod:`deva_bench.models.deva.train`:
 :func:`full_model_state` / :func:`full_optimizer_state` gather the full tensors to rank 0 (CPU),
@@ -97,7 +97,8 @@ def shard(model, d: Dist):
     ignored (replicated). Returns the same module object, now sharded."""
     from torch.distributed.fsdp import MixedPrecisionPolicy, fully_shard, register_fsdp_forward_method
 
-    mp = (MixedPrecisionPolicy(param_dtype=torch.bfloat16, reduce_dtype=torch.float32)
+    # inputs (frames, action targets) stay fp32: bf16 autocast does the matmuls, the losses stay fp32
+    mp = (MixedPrecisionPolicy(param_dtype=torch.bfloat16, reduce_dtype=torch.float32, cast_forward_inputs=False)
           if d.device.startswith("cuda") else MixedPrecisionPolicy())
     frozen = {p for p in model.parameters() if not p.requires_grad}
     units = [*(model.video.blocks if model.video is not None else []),
