@@ -10,7 +10,6 @@ the project venv and starts ``python -m deva_bench.datasets.lerobot_export`` in 
 """
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
@@ -36,7 +35,7 @@ def export(run_dir: Path, dest: Path, fps: int, repo_id: str, python: str | None
     from deva_bench.policy.lerobot.venv import lerobot_python, subprocess_env
 
     cmd = [lerobot_python(python), "-m", "deva_bench.datasets.lerobot_export", str(Path(run_dir).resolve()),
-           str(Path(dest).resolve()), "--fps", str(int(fps)), "--repo-id", repo_id]
+           str(Path(dest).resolve()), str(int(fps)), repo_id]
     proc = subprocess.run(cmd, env=subprocess_env(), cwd=str(REPO_DIR), capture_output=True, text=True, timeout=timeout)
     if proc.returncode != 0:
         lines = [s for s in proc.stderr.splitlines() if s.strip()]
@@ -89,19 +88,19 @@ def convert(run_dir: Path, dest: Path, fps: int, repo_id: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m deva_bench.datasets.lerobot_export", description=__doc__.splitlines()[0])
-    p.add_argument("run_dir", type=Path, help="a `deva-bench record` folder (dataset.json + npz episodes)")
-    p.add_argument("dest", type=Path, help="the LeRobotDataset folder to write (must not exist)")
-    p.add_argument("--fps", type=int, required=True)
-    p.add_argument("--repo-id", required=True, help="the dataset's repo_id (a name; nothing is uploaded)")
-    a = p.parse_args(argv)
+    """``python -m deva_bench.datasets.lerobot_export RUN_DIR DEST FPS REPO_ID`` (in the LeRobot venv;
+    :func:`export` is the way in: RUN_DIR a ``record`` folder, DEST a new folder, REPO_ID a name only)."""
+    argv = sys.argv[1:] if argv is None else argv
     try:
-        check_destination(a.dest)
-        n = convert(a.run_dir, a.dest, a.fps, a.repo_id)
+        if len(argv) != 4 or not argv[2].isdigit() or int(argv[2]) < 1:
+            raise UsageError("usage: python -m deva_bench.datasets.lerobot_export RUN_DIR DEST FPS REPO_ID")
+        run_dir, dest, fps, repo_id = Path(argv[0]), Path(argv[1]), int(argv[2]), argv[3]
+        check_destination(dest)
+        n = convert(run_dir, dest, fps, repo_id)
     except DevaError as e:
         print(f"error: {e}", file=sys.stderr)
         return e.exit_code
-    print(f"wrote {n} episodes as a LeRobotDataset to {a.dest}")
+    print(f"wrote {n} episodes as a LeRobotDataset to {dest}")
     return 0
 
 
