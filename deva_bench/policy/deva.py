@@ -33,6 +33,18 @@ def _import_torch():
     return torch
 
 
+SHIPPED = "policies:"   # a checkpoint shipped inside policies/ (the wheel's deva_bench/_data/policies)
+
+
+def shipped_checkpoint(path: str) -> str:
+    """``policies:checkpoints/X`` -> that folder of the shipped ``policies/``; other paths unchanged."""
+    if not path.startswith(SHIPPED):
+        return path
+    from deva_bench.paths import shipped_dir
+
+    return str(shipped_dir("policies", "policies") / path[len(SHIPPED):])
+
+
 class DevaPolicy(Policy):
     """DeVA: joint video + action sampling; see docs/deva.md."""
 
@@ -48,7 +60,7 @@ class DevaPolicy(Policy):
             torch.set_num_threads(int(threads))
         self._torch, self.device, self.steps = torch, device, steps
         self.batch_invariant = bool(batch_invariant)   # one forward per slot: results never depend on batching
-        self.checkpoint = str(checkpoint) if checkpoint else None
+        self.checkpoint = shipped_checkpoint(str(checkpoint)) if checkpoint else None
         if self.checkpoint:
             self.model, stats, self.meta = load_checkpoint(self.checkpoint, device=device)
         else:
