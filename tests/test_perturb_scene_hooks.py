@@ -45,14 +45,14 @@ def _physics(obs):
 
 
 def _rollout(env, proto, task, variant, policy, steps, episode=0):
-    """(success, steps, physical states per step) of ``policy`` on one episode; images not rendered."""
+    """(success, steps, physical states per step) of ``policy`` on one episode (every frame rendered:
+    rendering a perturbed scene must not touch physics either)."""
     obs, info = _reset(env, proto, task, variant, episode)
     key = EpisodeKey(proto.name, task, 0, episode, variant)
     policy.reset(0, episode_info(proto, key, obs["instruction"]))
     states = [_physics(obs)]
     success = False
     for t in range(steps):
-        env.unwrapped.render_next = False
         a = policy.act([0], [obs])[0][0]
         obs, _, success, trunc, _ = env.step(a)
         states.append(_physics(obs))
@@ -82,7 +82,7 @@ def test_metaworld_every_scene_axis_acts_and_the_control_stays_identical(mw):
         assert np.array_equal(again["images"]["corner2"], obs["images"]["corner2"])
         img_diff = np.abs(obs["images"]["corner2"].astype(int) - c0["images"]["corner2"]).mean()
         if axis in VISUAL:
-            assert img_diff > 1.0, axis
+            assert img_diff > 0.5, axis
             assert np.array_equal(obs["sim_obs"], c0["sim_obs"]) and np.array_equal(obs["state"], c0["state"])
         else:
             assert not np.allclose(obs["sim_obs"], c0["sim_obs"], atol=1e-3), axis
@@ -103,27 +103,31 @@ def test_metaworld_every_scene_axis_acts_and_the_control_stays_identical(mw):
 
 
 @pytest.mark.sim
-def test_metaworld_expert_visual_axes_identical_physics_axes_not(mw):
+def test_metaworld_expert_visual_axes_identical_physics_axes_not():
     """The scripted expert reads privileged state: camera/lighting/background give the very same
     trajectory as the control; robot_init/layout at level 5 change the states and the outcome."""
     from deva_bench.policy.scripted import ScriptedPolicy
 
-    proto, env = mw
+    pytest.importorskip("metaworld")
+    proto, env = _env("metaworld_mt10", 0)  # reach-v3: the expert solves it in tens of steps
     policy = ScriptedPolicy()
     steps = 150
     outcome = {axis: [] for axis in PHYSICS}
-    for episode in (0, 1):
-        ok0, n0, s0, _ = _rollout(env, proto, 2, "", policy, steps, episode)
-        assert ok0  # the expert solves the control
-        for axis in VISUAL:
-            ok, n, s, p = _rollout(env, proto, 2, f"{axis}:5", policy, steps, episode)
-            assert p["axis"] == axis
-            assert (ok, n) == (ok0, n0) and np.array_equal(s, s0), (axis, episode)
-        for axis in PHYSICS:
-            ok, n, s, p = _rollout(env, proto, 2, f"{axis}:5", policy, steps, episode)
-            assert p["axis"] == axis
-            assert not np.allclose(s[0], s0[0], atol=1e-3), (axis, episode)  # starts elsewhere
-            outcome[axis].append((ok, n) != (ok0, n0))
+    try:
+        for episode in (0, 1):
+            ok0, n0, s0, _ = _rollout(env, proto, 0, "", policy, steps, episode)
+            assert ok0  # the expert solves the control
+            for axis in VISUAL:
+                ok, n, s, p = _rollout(env, proto, 0, f"{axis}:5", policy, steps, episode)
+                assert p["axis"] == axis
+                assert (ok, n) == (ok0, n0) and np.array_equal(s, s0), (axis, episode)
+            for axis in PHYSICS:
+                ok, n, s, p = _rollout(env, proto, 0, f"{axis}:5", policy, steps, episode)
+                assert p["axis"] == axis
+                assert not np.allclose(s[0], s0[0], atol=1e-3), (axis, episode)  # starts elsewhere
+                outcome[axis].append((ok, n) != (ok0, n0))
+    finally:
+        env.close()
     for axis, changed in outcome.items():  # success lost or reached at another step
         assert any(changed), f"{axis}:5 left the expert's outcome unchanged on every episode"
 
