@@ -187,6 +187,7 @@ def test_spec_mismatch_is_exit_2_before_the_server_starts(tmp_path):
 
 
 @needs_venv
+@pytest.mark.sim
 def test_unloadable_folder_is_a_recorded_episode_error(tmp_path):
     d = write_config(tmp_path / "p", {"observation.images.corner2": {"type": "VISUAL", "shape": [3, 128, 128]},
                                       "observation.state": {"type": "STATE", "shape": [4]}})
