@@ -91,6 +91,11 @@ def test_metaworld_every_scene_axis_acts_and_the_control_stays_identical(mw):
         assert info_c["episode_extra"]["perturbation"] is None
         assert np.array_equal(c1["images"]["corner2"], c0["images"]["corner2"]), axis
         assert np.array_equal(c1["sim_obs"], c0["sim_obs"]), axis
+    # the corner camera renders upside down (the env flips it): a small orbit keeps its own roll,
+    # so camera:1 looks like the control, not like the control turned 180 degrees
+    cam1, _ = _reset(env, proto, 2, "camera:1")
+    a, c = cam1["images"]["corner2"].astype(int), c0["images"]["corner2"].astype(int)
+    assert np.abs(a - c).mean() < np.abs(a[::-1, ::-1] - c).mean()
     # layout moved the task's own reset vector, robot_init the arm (hand elsewhere, settled)
     _, info = _reset(env, proto, 2, "layout:5")
     lp = info["episode_extra"]["perturbation"]["params"]
@@ -183,3 +188,14 @@ def test_contact_sheet_stacks_suites_with_captions_and_resized_cells(tmp_path):
     assert (img[ch:ch + 32, :40] == 100).all() and (img[ch:ch + 32, 40:] == 150).all()  # resized to 32x40
     assert (img[2 * ch:2 * ch + 32, 40:] == 200).all()
     assert (img[ch + 32:2 * ch, :40] < 255).any()  # caption drawn
+
+
+def test_camera_orbit_keeps_the_cameras_own_roll():
+    """An upside-down camera (Meta-World's corner cameras) stays upside down after an orbit."""
+    import math
+
+    from deva_bench.perturb.axes.camera import look_at_quat, own_roll
+
+    pos, pivot = np.array([1.0, -0.5, 0.8]), np.array([0.0, 0.2, 0.0])
+    for roll in (0.0, 0.3, -1.2, math.pi - 1e-3):
+        assert own_roll(pos, look_at_quat(pos, pivot, roll), pivot) == pytest.approx(roll, abs=1e-6)

@@ -39,6 +39,17 @@ def look_at_point(pos: np.ndarray, quat: np.ndarray, table_z: float) -> np.ndarr
     return pos + forward
 
 
+def own_roll(pos: np.ndarray, quat: np.ndarray, pivot: np.ndarray) -> float:
+    """The camera's roll about its optical axis relative to the world-up look-at frame (radians;
+    0 for an upright camera, pi for Meta-World's upside-down corner cameras). Below 1e-6: 0."""
+    mat, ref = np.zeros(9), np.zeros(9)
+    mujoco.mju_quat2Mat(mat, quat)
+    mujoco.mju_quat2Mat(ref, look_at_quat(pos, pivot))
+    x, r = mat.reshape(3, 3), ref.reshape(3, 3)
+    roll = math.atan2(float(x[:, 0] @ r[:, 1]), float(x[:, 0] @ r[:, 0]))
+    return 0.0 if abs(roll) < 1e-6 else roll
+
+
 def orbit(pos: np.ndarray, pivot: np.ndarray, yaw_deg: float, pitch_deg: float, dist_m: float) -> np.ndarray:
     """Camera position moved on a sphere around ``pivot``: azimuth +yaw, elevation +pitch, radius +dist."""
     v = pos - pivot
@@ -73,12 +84,13 @@ class CameraPerturbation(SceneWrapper):
             pos, quat = np.array(m.cam_pos[cid]), np.array(m.cam_quat[cid])
             pivot = look_at_point(pos, quat, table_z)
             new_pos = orbit(pos, pivot, draws["yaw_deg"], draws["pitch_deg"], draws["distance_m"])
-            new_q = look_at_quat(new_pos, pivot, math.radians(draws["roll_deg"]))
+            roll0 = own_roll(pos, quat, pivot)  # keep the camera's own roll (upside-down cameras stay so)
+            new_q = look_at_quat(new_pos, pivot, roll0 + math.radians(draws["roll_deg"]))
             m.cam_pos[cid] = new_pos
             m.cam_quat[cid] = new_q
             m.cam_fovy[cid] = float(np.clip(m.cam_fovy[cid] + draws["fovy_deg"], 10.0, 120.0))
             out["cameras"][cam] = {"mode": "orbit", "pivot": pivot, "pos_before": pos, "pos": new_pos,
-                                   "quat_before": quat, "quat": new_q, "fovy": float(m.cam_fovy[cid]),
+                                   "quat_before": quat, "quat": new_q, "own_roll_rad": roll0, "fovy": float(m.cam_fovy[cid]),
                                    "moved_m": float(np.linalg.norm(new_pos - pos))}
         scene.update_cameras_lights()
         return out
