@@ -2,14 +2,14 @@
 # longer budget and more demos than the ablation study, the same 3 tasks and held-out seeds.
 #   deva-bench study studies/metaworld_deva.yaml --lock /tmp/deva-sim.lock [--resume]
 name: metaworld_deva
-description: "Tiny DeVA for the shipped checkpoint: 50 demos per task, 600 stage-1 + 3000 stage-2 steps"
+description: "Tiny DeVA for the shipped checkpoint: 30 demos per task, 600 stage-1 + 3000 stage-2 steps"
 suite: metaworld_mt10
 tasks: [drawer-close-v3, button-press-topdown-v3, window-close-v3]
 max_steps: 150
 demos:
   policy: metaworld_expert
   seeds: [1]
-  rollouts: 50
+  rollouts: 30            # per task: the same demo set as metaworld_ablation (its demos folder can be copied in)
 eval:
   seeds: [0]
   rollouts: 20
