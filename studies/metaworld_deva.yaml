@@ -1,5 +1,5 @@
 # The shipped checkpoint (policies/deva_metaworld.yaml): full tiny DeVA (affordance + depth) with a
-# longer budget and more demos than the ablation study, the same 3 tasks and held-out seeds.
+# longer budget than the ablation study, on the same demos, tasks and held-out seeds.
 #   deva-bench study studies/metaworld_deva.yaml --lock /tmp/deva-sim.lock [--resume]
 name: metaworld_deva
 description: "Tiny DeVA for the shipped checkpoint: 30 demos per task, 600 stage-1 + 3000 stage-2 steps"
