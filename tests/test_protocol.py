@@ -46,15 +46,14 @@ def test_unknown_suite_suggests():
 
 
 def test_bad_files_give_one_line_errors(tmp_path):
-    (tmp_path / "a.yaml").write_text("suites: [1, 2")
-    with pytest.raises(UsageError, match="not valid YAML"):
-        load_catalog_from(tmp_path)
-    (tmp_path / "a.yaml").write_text(yaml.safe_dump({"suites": {"x": {"simulator": "libero"}}}))
-    with pytest.raises(UsageError, match="missing"):
-        load_catalog_from(tmp_path)
-    (tmp_path / "a.yaml").write_text("suites: {x: !!python/object:os.system {}}")
-    with pytest.raises(UsageError):
-        load_catalog_from(tmp_path)
+    """A bad file is left out of the catalog with its one-line reason (``Catalog.invalid``)."""
+    for text, needle in [("suites: [1, 2", "not valid YAML"),
+                         (yaml.safe_dump({"suites": {"x": {"simulator": "libero"}}}), "missing"),
+                         ("suites: {x: !!python/object:os.system {}}", "not valid YAML")]:
+        (tmp_path / "a.yaml").write_text(text)
+        cat = load_catalog_from(tmp_path)
+        assert not cat.suites and list(cat.invalid) == ["a.yaml"] and needle in cat.invalid["a.yaml"], cat.invalid
+        assert "\n" not in cat.invalid["a.yaml"]
 
 
 def test_content_hash_tracks_protocol():
