@@ -50,6 +50,10 @@ baselines:
   expert:
     policy: metaworld_expert
     description: "the scripted expert that made the demos (upper bound)"
+  diffusion_policy:
+    policy: lerobot
+    policy_args: {path: results/studies/metaworld_ablation/diffusion_policy/pretrained_model}
+    description: "LeRobot Diffusion Policy (lerobot-train, CPU, 300 steps x 16, no pretrained backbone) on the same demos, exported with record --format lerobot (docs/remote.md); its 64 MB checkpoint is not committed: on a fresh clone this row reads 'not available'"
 curve:
   variants: [decoupled, unified]
   steps: [200, 400]       # intermediate stage-2 checkpoints of the same training
