@@ -158,3 +158,22 @@ def test_nproc_rebuilds_the_command_for_torchrun():
     for name in ("stage", "data", "init", "accumulate", "set", "device", "resume", "eval", "eval_every", "eval_arg"):
         assert getattr(child, name) == getattr(args, name), name
     assert child.nproc == 1
+
+
+@pytest.mark.sim
+def test_eval_every_runs_the_harness_on_a_snapshot(tmp_path):
+    """--eval-every: the stage's weights are snapshotted and `deva-bench run` evaluates them (real
+    LIBERO, 1 episode of 3 steps); the checkpoint's meta lists the evaluation with its exit status."""
+    from deva_bench.store import read_episodes
+
+    d = write_data(tmp_path / "d", episodes=2)
+    out = train_stage(1, d, out=tmp_path / "ck", overrides=["tokenizer.steps=1"], steps=2, batch=1,
+                      eval_every=2, eval_suite="libero_spatial",
+                      eval_args=["--tasks=0", "--rollouts=1", "--seeds=0", "--max-steps=3"])
+    [ev] = json.loads((out / "config.json").read_text())["meta"]["evals"]
+    assert (ev["step"], ev["returncode"]) == (2, 0), (tmp_path / "ck" / "eval" / "step-2" / "run.log").read_text()[-2000:]
+    [r] = read_episodes(ev["run"])
+    assert r.error is None and r.steps == 3
+    manifest = (tmp_path / "ck" / "eval" / "step-2" / "run" / "manifest.json").read_text()
+    assert str((tmp_path / "ck" / "eval" / "step-2").resolve()) in manifest     # the policy's checkpoint
+    assert max_diff(weights(out), load_file(str(tmp_path / "ck" / "eval" / "step-2" / "model.safetensors"))) == 0.0
