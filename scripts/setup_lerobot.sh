@@ -2,14 +2,14 @@
 # Optional: the LeRobot venv (.venv-lerobot) behind `--policy lerobot` and `record --format lerobot`.
 # lerobot 0.6.x needs Python >= 3.12 and torch < 2.12; the project venv (.venv) is Python 3.11 with
 # torch 2.13, so lerobot gets its own interpreter. Installs lerobot (dataset, training, diffusion
-# extras; versions pinned by requirements/lerobot-lock.txt) and the light server half of deva-bench
+# extras; versions pinned by requirements/lerobot/lock.txt) and the light server half of deva-bench
 # from this checkout (no simulator stack). PyPI's torch for Linux x86_64 is a CUDA build: the venv is
 # ~5.6 GB (docs/remote.md, LeRobot section). Safe to re-run: an up-to-date venv is left as it is.
 #   PYTHON=/path/to/python3.12 scripts/setup_lerobot.sh     # default: python3.12 on PATH or pyenv's
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=.venv-lerobot
-REQS="requirements/lerobot.txt requirements/lerobot-lock.txt"
+REQS="requirements/lerobot/requirements.txt requirements/lerobot/lock.txt"
 fail() { echo "[setup_lerobot] ERROR: $*" >&2; exit 2; }
 
 is312() { "$1" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 12) else 1)' >/dev/null 2>&1; }
@@ -39,9 +39,9 @@ pipi() {
   set -e
   [ "$rc" -eq 0 ] || fail "pip install $* failed (exit $rc) in $VENV"
 }
-pipi -r requirements/lerobot.txt -c requirements/lerobot-lock.txt
+pipi -r requirements/lerobot/requirements.txt -c requirements/lerobot/lock.txt
 # deva-bench itself, editable, without its declared dependencies (lerobot brings numpy, pyyaml,
-# gymnasium, tqdm; requirements/lerobot.txt adds websockets and msgpack). pyproject says Python 3.11
+# gymnasium, tqdm; requirements/lerobot/requirements.txt adds websockets and msgpack). pyproject says Python 3.11
 # for the simulator stack; the server half runs on 3.12.
 pipi --no-deps --ignore-requires-python -e .
 check || fail "$VENV was built but 'import lerobot, torch, deva_bench.policy.lerobot.server' fails there (see pip's output above)"
