@@ -254,3 +254,36 @@ def test_noise_conditioning_is_selected_per_config_and_tiny_keeps_edm():
     assert torch.allclose(s7, s1 * math.sqrt(7))             # adjust_video_noise: sqrt(latent frames)
     with pytest.raises(UsageError, match="sigma_data 1.0"):
         cosmos_cfg(sigma_data=0.5)
+
+
+def test_train_init_from_an_official_cosmos_file_starts_the_video_expert_from_it(tmp_path):
+    """``deva-bench train deva --init FILE`` (an official Cosmos-Predict2 Video2World checkpoint):
+    the fresh model's video expert holds the file's tensors before training; the checkpoint's meta
+    names the file; a key-layout mismatch is the loader's one-line error."""
+    from safetensors.torch import save_file
+    from test_train_distributed import write_data
+
+    from deva_bench.cli import main as cli
+    from deva_bench.models.deva.cosmos_load import export_cosmos_video
+    from deva_bench.models.deva.train import _model_for
+
+    d = write_data(tmp_path / "d", episodes=2)
+    sets = ["video.input_layout=cosmos_predict2", "video.noise=cosmos_rf", "video.sigma_data=1.0", "tokenizer.steps=0"]
+    model, _ = _model_for(1, d, None, None, sets, 0, "cpu")        # the same fitted config, untrained
+    sd = official_for(model.cfg)
+    path = tmp_path / "cosmos.safetensors"
+    save_file(sd, str(path))
+    loaded, meta = _model_for(1, d, None, str(path), sets, 0, "cpu")
+    back = export_cosmos_video(loaded.video, {k[len("net."):]: v for k, v in sd.items()
+                                              if "pos_embedder" in k or "accum_" in k})
+    assert all(torch.equal(back[k], sd[k]) for k in back if k.startswith("net.blocks.0."))
+    assert meta["video_init"] == {"path": str(path), "prefix": "net.", "tensors": sum(1 for _ in loaded.video.parameters())}
+    out = tmp_path / "ck"
+    argv = ["train", "deva", "--stage", "1", "--data", str(d), "--out", str(out), "--steps", "1", "--batch", "1",
+            "--init", str(path), *[a for s in sets for a in ("--set", s)]]
+    assert cli(argv) == 0
+    import json
+    assert json.loads((out / "config.json").read_text())["meta"]["video_init"]["path"] == str(path)
+    save_file({k: v for k, v in sd.items() if "blocks.0.mlp" not in k}, str(path))
+    with pytest.raises(UsageError, match="missing.*blocks.0.mlp"):
+        _model_for(1, d, None, str(path), sets, 0, "cpu")

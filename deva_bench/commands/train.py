@@ -29,7 +29,9 @@ def add_arguments(p):
                         "published with Cosmos-Policy, or LIBERO's original HDF5 demos")
     p.add_argument("--data-cache", default=None, metavar="DIR",
                    help="where HDF5 demos are converted to npz episodes (once; reused while the files are unchanged)")
-    p.add_argument("--init", default=None, help="checkpoint directory to start from (stage 2: the stage-1 result)")
+    p.add_argument("--init", default=None, help="checkpoint directory to start from (stage 2: the stage-1 result), or an official "
+                        "Cosmos-Predict2 Video2World file (.safetensors/.pt) for a fresh model's video expert "
+                        "(with --set video.input_layout=cosmos_predict2)")
     p.add_argument("--out", default=None, help="checkpoint directory to write (default checkpoints/deva_<config>_stage<N>)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", default=None,
                    help="override a config value, e.g. tokenizer.path=/models/cosmos text.path=/models/t5")

@@ -384,12 +384,15 @@ def fit_to_dataset(cfg, spec: dict, overrides) -> list[str]:
 
 
 def _model_for(stage: int, data: Path, config: str | None, init: str | None, overrides, seed: int, device: str):
-    """(model, stats or None, checkpoint meta): from ``init`` (its config) or a fresh ``config``
-    (default tiny) fitted to the dataset's cameras and dims."""
+    """(model, checkpoint meta): from ``init`` (a checkpoint directory: its config) or a fresh
+    ``config`` (default tiny) fitted to the dataset's cameras and dims. ``init`` may also be a file:
+    an official Cosmos-Predict2 Video2World checkpoint that the fresh model's video expert starts
+    from (:func:`~deva_bench.models.deva.cosmos_load.load_cosmos_video`, strict key check)."""
     from deva_bench.models.deva.checkpoint import load_checkpoint
     from deva_bench.models.deva.config import get_config, override
 
-    if init:
+    video_init = Path(init) if init and Path(init).is_file() else None
+    if init and not video_init:
         if overrides:
             raise UsageError("--set cannot change the config of an --init checkpoint")
         model, _, meta = load_checkpoint(init, device=device)
@@ -402,6 +405,14 @@ def _model_for(stage: int, data: Path, config: str | None, init: str | None, ove
         raise UsageError(f"variant {cfg.variant!r} has no video expert: train it with --stage 2 only")
     torch.manual_seed(seed)
     model = DevaModel(cfg).to(device)
+    if video_init:
+        from deva_bench.models.deva.cosmos_load import load_cosmos_video
+
+        if not cfg.has_video:
+            raise UsageError(f"--init {video_init}: variant {cfg.variant!r} has no video expert to load it into")
+        report = load_cosmos_video(model.video, video_init)
+        print(f"video expert from {video_init}: {report.loaded} tensors under {report.prefix or '(no prefix)'!r}")
+        return model, {"video_init": {"path": str(video_init), "prefix": report.prefix, "tensors": report.loaded}}
     if stage == 2 and cfg.has_video:
         print("deva-bench: warning: stage 2 without --init: video expert and (frozen) decoders start untrained",
               file=sys.stderr)
