@@ -116,6 +116,14 @@ def rope_buffers(head_dim: int, length: int) -> dict[str, torch.Tensor]:
             "pos_embedder.dim_temporal_range": torch.arange(0, dim_t, 2)[: dim_t // 2].float() / dim_t}
 
 
+def key_problems(missing, unexpected, bad) -> str:
+    """One line naming every missing and unexpected key and every mismatch (strict loaders)."""
+    parts = [f"{len(missing)} missing: {', '.join(missing)}" if missing else "",
+             f"{len(unexpected)} unexpected: {', '.join(unexpected)}" if unexpected else "",
+             f"{len(bad)} mismatched: {'; '.join(bad)}" if bad else ""]
+    return " | ".join(p for p in parts if p)
+
+
 def load_cosmos_video(video, source, prefix: str | None = None, what: str = "checkpoint") -> LoadReport:
     """Copy an official Cosmos-Predict2 Video2World state dict (a file path or a dict) into
     ``video`` (a :class:`~deva_bench.models.deva.video_dit.VideoDiT` with the ``cosmos_predict2``
@@ -148,11 +156,8 @@ def load_cosmos_video(video, source, prefix: str | None = None, what: str = "che
         else:
             unexpected.append(used + k)
     if missing or unexpected or bad:
-        parts = [f"{len(missing)} missing: {', '.join(missing)}" if missing else "",
-                 f"{len(unexpected)} unexpected: {', '.join(unexpected)}" if unexpected else "",
-                 f"{len(bad)} mismatched: {'; '.join(bad)}" if bad else ""]
         raise UsageError(f"{what} is not a Cosmos-Predict2 video DiT of this config "
-                         f"({len(video.blocks)} blocks, width {video.cfg.dim}): " + " | ".join(p for p in parts if p))
+                         f"({len(video.blocks)} blocks, width {video.cfg.dim}): " + key_problems(missing, unexpected, bad))
     with torch.no_grad():
         for k, name in kmap.items():
             ours[name].copy_(body[k])

@@ -198,7 +198,7 @@ class WanVAE(nn.Module):
 def load_wan_vae(module: WanVAE, path: Path) -> None:
     """Copy the checkpoint at ``path`` into ``module``; UsageError naming every missing key,
     unexpected key and shape mismatch."""
-    from deva_bench.models.deva.cosmos_load import read_checkpoint
+    from deva_bench.models.deva.cosmos_load import key_problems, read_checkpoint
 
     sd = read_checkpoint(Path(path))
     ours = module.state_dict()
@@ -207,11 +207,8 @@ def load_wan_vae(module: WanVAE, path: Path) -> None:
     bad = [f"{k} {tuple(sd[k].shape)} vs {tuple(v.shape)}" for k, v in ours.items()
            if k in sd and tuple(sd[k].shape) != tuple(v.shape)]
     if missing or unexpected or bad:
-        parts = [f"{len(missing)} missing: {', '.join(missing)}" if missing else "",
-                 f"{len(unexpected)} unexpected: {', '.join(unexpected)}" if unexpected else "",
-                 f"{len(bad)} mismatched: {'; '.join(bad)}" if bad else ""]
         raise UsageError(f"{path} is not a Wan2.1 VAE of width {module.encoder.conv1.out_channels} and "
-                         f"{module.z_dim} latent channels: " + " | ".join(p for p in parts if p))
+                         f"{module.z_dim} latent channels: " + key_problems(missing, unexpected, bad))
     module.load_state_dict(sd)
 
 
