@@ -222,3 +222,17 @@ def test_record_format_lerobot_loads_in_lerobot(tmp_path):
     again = deva("record", "metaworld_mt10", "--policy", "scripted", "--format", "lerobot", "--tasks", "0",
                  "--rollouts", "1", "--out", out, "--no-progress")
     assert again.returncode == 2
+
+
+def test_image_size_mismatch_is_exit_2_before_anything_runs(tmp_path):
+    """A LeRobot folder whose images are not the suite's size: one line, exit 2, no run folder
+    (not an error in every episode). The server is never started, so any existing interpreter does."""
+    import sys
+
+    d = write_config(tmp_path / "p", {"observation.images.corner2": {"type": "VISUAL", "shape": [3, 96, 96]},
+                                      "observation.state": {"type": "STATE", "shape": [4]}})
+    p = deva("run", "metaworld_mt10", "--policy", "lerobot", "--policy-arg", f"path={d}", "--tasks", "0",
+             "--rollouts", "1", "--out", tmp_path / "run", "--no-progress", DEVA_LEROBOT_PYTHON=sys.executable)
+    assert p.returncode == 2, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and "policy expects 96x96 images, suite renders 128x128" in p.stderr
+    assert not (tmp_path / "run").exists()
