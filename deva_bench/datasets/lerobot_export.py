@@ -31,12 +31,11 @@ def check_destination(dest: Path) -> None:
 def export(run_dir: Path, dest: Path, fps: int, repo_id: str, python: str | None = None, timeout: float = 3600.0) -> Path:
     """Write the npz episodes listed in ``run_dir/dataset.json`` as a LeRobotDataset at ``dest``
     (lerobot's writer, in the LeRobot venv). DevaError with the converter's last error line on failure."""
-    from deva_bench.paths import REPO_DIR
-    from deva_bench.policy.lerobot.venv import lerobot_python, subprocess_env
+    from deva_bench.policy.lerobot.venv import lerobot_python, process_options
 
     cmd = [lerobot_python(python), "-m", "deva_bench.datasets.lerobot_export", str(Path(run_dir).resolve()),
            str(Path(dest).resolve()), str(int(fps)), repo_id]
-    proc = subprocess.run(cmd, env=subprocess_env(), cwd=str(REPO_DIR), capture_output=True, text=True, timeout=timeout)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, **process_options())
     if proc.returncode != 0:
         lines = [s for s in proc.stderr.splitlines() if s.strip()]
         raise DevaError(f"LeRobot export of {run_dir} failed (exit {proc.returncode}): {lines[-1] if lines else 'no output'}"

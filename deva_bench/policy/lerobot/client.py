@@ -19,10 +19,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from deva_bench.errors import UsageError
-from deva_bench.paths import REPO_DIR
 from deva_bench.policy.base import EpisodeInfo, Policy
 from deva_bench.policy.lerobot.features import read_features
-from deva_bench.policy.lerobot.venv import lerobot_python, subprocess_env
+from deva_bench.policy.lerobot.venv import lerobot_python, process_options
 from deva_bench.policy.remote.errors import RemotePolicyError
 
 SERVER_POLICY = "lerobot_local"   # policies/lerobot_local.yaml: what the server runs
@@ -91,7 +90,7 @@ class LeRobotPolicy(Policy):
         self._log = tempfile.TemporaryFile(mode="w+", prefix="deva-lerobot-serve-")
         t0 = time.perf_counter()
         self._proc = subprocess.Popen(self.command(), stdout=subprocess.PIPE, stderr=self._log, text=True,
-                                      env=subprocess_env(), cwd=str(REPO_DIR), stdin=subprocess.DEVNULL)
+                                      stdin=subprocess.DEVNULL, **process_options())
         line = _address_line(self._proc, self._log, self.startup_timeout)
         if "ws://" not in line:
             if line == "" and self._proc.poll() is None:

@@ -2,8 +2,10 @@
 
 lerobot 0.6.x needs Python >= 3.12 and torch < 2.12, so it lives in its own venv
 (``.venv-lerobot``, built by ``scripts/setup_lerobot.sh``), never in the project's. The process gets
-deva-bench from this checkout through ``PYTHONPATH``, as a ``--sim-python`` worker does
-(deva_bench/envs/subprocess/client.py).
+this deva-bench (and nothing else of this interpreter's) through ``PYTHONPATH`` and its working
+folder, both :func:`deva_bench.paths.import_root`, as a ``--sim-python`` worker does
+(deva_bench/envs/subprocess/client.py): the repository, or for an installed wheel a folder holding
+only the package (never site-packages, whose numpy and torch would shadow the venv's).
 """
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ import os
 from pathlib import Path
 
 from deva_bench.errors import UsageError
-from deva_bench.paths import REPO_DIR
+from deva_bench.paths import REPO_DIR, import_root
 
 PYTHON_ENV = "DEVA_LEROBOT_PYTHON"
 SETUP_SCRIPT = "scripts/setup_lerobot.sh"
@@ -31,12 +33,15 @@ def lerobot_python(python: str | Path | None = None) -> str:
     return str(path)
 
 
-def subprocess_env() -> dict[str, str]:
-    """The environment of a deva-bench process in the LeRobot venv: this checkout first on PYTHONPATH,
-    Hugging Face hubs offline (a policy folder or dataset is local; nothing is downloaded)."""
+def process_options() -> dict:
+    """``env`` and ``cwd`` (subprocess keywords) of a deva-bench process in the LeRobot venv: this
+    deva-bench's import root first on PYTHONPATH and as the working folder (``python -m`` puts the
+    working folder on sys.path), Hugging Face hubs offline (a policy folder or dataset is local;
+    nothing is downloaded)."""
+    root = str(import_root())
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO_DIR), *filter(None, [env.get("PYTHONPATH")])])
+    env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
     env.setdefault("HF_HUB_OFFLINE", "1")
     env.setdefault("HF_DATASETS_OFFLINE", "1")
     env.setdefault("WANDB_MODE", "disabled")
-    return env
+    return {"env": env, "cwd": root}
