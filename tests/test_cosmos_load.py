@@ -265,15 +265,15 @@ def test_train_init_from_an_official_cosmos_file_starts_the_video_expert_from_it
 
     from deva_bench.cli import main as cli
     from deva_bench.models.deva.cosmos_load import export_cosmos_video
-    from deva_bench.models.deva.train import _model_for
+    from deva_bench.models.deva.train_setup import model_for
 
     d = write_data(tmp_path / "d", episodes=2)
     sets = ["video.input_layout=cosmos_predict2", "video.noise=cosmos_rf", "video.sigma_data=1.0", "tokenizer.steps=0"]
-    model, _ = _model_for(1, d, None, None, sets, 0, "cpu")        # the same fitted config, untrained
+    model, _ = model_for(1, d, None, None, sets, 0, "cpu")        # the same fitted config, untrained
     sd = official_for(model.cfg)
     path = tmp_path / "cosmos.safetensors"
     save_file(sd, str(path))
-    loaded, meta = _model_for(1, d, None, str(path), sets, 0, "cpu")
+    loaded, meta = model_for(1, d, None, str(path), sets, 0, "cpu")
     back = export_cosmos_video(loaded.video, {k[len("net."):]: v for k, v in sd.items()
                                               if "pos_embedder" in k or "accum_" in k})
     assert all(torch.equal(back[k], sd[k]) for k in back if k.startswith("net.blocks.0."))
@@ -286,4 +286,4 @@ def test_train_init_from_an_official_cosmos_file_starts_the_video_expert_from_it
     assert json.loads((out / "config.json").read_text())["meta"]["video_init"]["path"] == str(path)
     save_file({k: v for k, v in sd.items() if "blocks.0.mlp" not in k}, str(path))
     with pytest.raises(UsageError, match="missing.*blocks.0.mlp"):
-        _model_for(1, d, None, str(path), sets, 0, "cpu")
+        model_for(1, d, None, str(path), sets, 0, "cpu")

@@ -205,7 +205,7 @@ def test_a_4x_tokenizer_predicts_as_many_latents_as_guidance_targets(tmp_path):
     latent frames; stage 1 and 2 losses and sampling run, and the decoders' time axis equals the
     targets'."""
     from deva_bench.models.deva.model import Batch, DevaModel
-    from deva_bench.models.deva.train import _dataset_for
+    from deva_bench.models.deva.train_setup import dataset_for
 
     cams = _episode(tmp_path / "d")
     write_wan_checkpoint(tmp_path / "vae.safetensors")
@@ -215,7 +215,7 @@ def test_a_4x_tokenizer_predicts_as_many_latents_as_guidance_targets(tmp_path):
                                                           latent_channels=4, hidden=4, steps=0),
         video=dataclasses.replace(t.video, input_layout="cosmos_predict2", noise="cosmos_rf", sigma_data=1.0),
         action=dataclasses.replace(t.action, state_dim=8)).validate()
-    ds = _dataset_for(cfg, tmp_path / "d")            # the training path: contiguous clips for this tokenizer
+    ds = dataset_for(cfg, tmp_path / "d")            # the training path: contiguous clips for this tokenizer
     assert ds.contiguous
     samples = [ds.sample(5)]
     frames = torch.from_numpy(np.stack([s.frames for s in samples])).permute(0, 1, 4, 2, 3).float() / 127.5 - 1

@@ -64,7 +64,7 @@ def test_paper_settings_per_suite_cite_the_appendix_tables():
     """Item 4 of issue 15: the settings where the implementation deviated from the paper."""
     from deva_bench.models.deva.config import get_config
     from deva_bench.models.deva.params import count_parameters
-    from deva_bench.models.deva.train import lr_factor
+    from deva_bench.models.deva.train_loop import lr_factor
 
     p = paper()
     assert p.loss.w_aff == 1.0 and p.loss.w_depth == 1.0
@@ -171,7 +171,7 @@ def test_stage2_gradients_reach_video_features_through_frozen_decoders(cfg):
 
 
 def test_stage2_training_leaves_decoders_unchanged(cfg):
-    from deva_bench.models.deva.train import train
+    from deva_bench.models.deva.train_loop import train
 
     m = fresh(cfg)
     before = {k: v.clone() for k, v in m.state_dict().items()}
@@ -187,7 +187,7 @@ def test_stage2_training_leaves_decoders_unchanged(cfg):
 
 def test_tiny_overfits_one_batch(cfg):
     """Fixed batch and fixed noise: the stage-2 loss falls by more than 10x within 50 CPU steps."""
-    from deva_bench.models.deva.train import train
+    from deva_bench.models.deva.train_loop import train
 
     c = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, lr=1e-3, warmup=10))
     m = fresh(c)
@@ -237,7 +237,7 @@ def variant(name):
 @pytest.mark.parametrize("name", sorted(VARIANTS))
 def test_every_variant_builds_trains_a_step_samples_and_round_trips(name, tmp_path):
     from deva_bench.models.deva.checkpoint import load_checkpoint, save_checkpoint
-    from deva_bench.models.deva.train import train
+    from deva_bench.models.deva.train_loop import train
 
     c = variant(name)
     m = fresh(c)

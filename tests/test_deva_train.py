@@ -362,26 +362,27 @@ def test_float16_targets_as_recorded_give_finite_targets_and_loss(tmp_path):
 def test_a_kill_just_before_the_resume_state_commit_resumes_from_the_previous_state(tmp_path, monkeypatch):
     """The weights and optimizer files of the new step are written, train_state.json is not: the
     resume uses the previous, consistent state and still ends on the uninterrupted curve."""
-    import deva_bench.models.deva.train as tr
+    import deva_bench.models.deva.train_state as ts
+    from deva_bench.models.deva.train import train_stage
 
     d = write_dataset(tmp_path / "data", episodes=3)
     kw = dict(overrides=["tokenizer.steps=1"], steps=8, batch=2, save_every=2)
-    full = tr.train_stage(1, d, out=tmp_path / "full", **kw)
-    real, calls = tr.write_json, []
+    full = train_stage(1, d, out=tmp_path / "full", **kw)
+    real, calls = ts.write_json, []
 
     def write_json(path, doc):
-        if path.name == tr.STATE:
+        if path.name == ts.STATE:
             calls.append(doc["step"])
             if len(calls) == 2:
                 raise KeyboardInterrupt("killed")
         return real(path, doc)
-    monkeypatch.setattr(tr, "write_json", write_json)
+    monkeypatch.setattr(ts, "write_json", write_json)
     with pytest.raises(KeyboardInterrupt):
-        tr.train_stage(1, d, out=tmp_path / "cut", **kw)
-    monkeypatch.setattr(tr, "write_json", real)
+        train_stage(1, d, out=tmp_path / "cut", **kw)
+    monkeypatch.setattr(ts, "write_json", real)
     assert json.loads((tmp_path / "cut" / "train_state.json").read_text())["step"] == calls[0] == 1
     assert len(list((tmp_path / "cut").glob("resume-*.weights.safetensors"))) == 2   # the torn one is unused
-    tr.train_stage(1, d, out=tmp_path / "cut", resume=True)
+    train_stage(1, d, out=tmp_path / "cut", resume=True)
     assert [r["total"] for r in _history(full)] == [r["total"] for r in _history(tmp_path / "cut")]
 
 
@@ -399,11 +400,11 @@ def test_dataset_metadata_that_disagrees_is_a_one_line_error(tmp_path, capsys):
 
 def test_goal_image_samples_the_clips_last_frame(tmp_path):
     from deva_bench.models.deva.config import override, tiny
-    from deva_bench.models.deva.train import _dataset_for
+    from deva_bench.models.deva.train_setup import dataset_for
 
     d = write_dataset(tmp_path / "data", steps=12)
     cfg = override(tiny(), ["variant=goal_image"])
-    ds, full = _dataset_for(cfg, d), _dataset_for(tiny(), d)
+    ds, full = dataset_for(cfg, d), dataset_for(tiny(), d)
     s, f = ds.sample(1), full.sample(1)                     # episode 0, t = 1
     assert s.frames.shape[0] == 2 and f.frames.shape[0] == 3
     assert np.array_equal(s.frames[0], f.frames[0])

@@ -17,7 +17,10 @@ from safetensors.torch import load_file  # noqa: E402
 from deva_bench.cli import main as cli  # noqa: E402
 from deva_bench.datasets.npz import write_episode  # noqa: E402
 from deva_bench.errors import UsageError  # noqa: E402
-from deva_bench.models.deva.train import BatchSampler, _dataset_for, read_history, train_stage  # noqa: E402
+from deva_bench.models.deva.sampler import BatchSampler  # noqa: E402
+from deva_bench.models.deva.train import train_stage  # noqa: E402
+from deva_bench.models.deva.train_history import read_history  # noqa: E402
+from deva_bench.models.deva.train_setup import dataset_for  # noqa: E402
 
 CAMS = ("agentview", "robot0_eye_in_hand")
 KW = dict(overrides=["tokenizer.steps=2"], steps=4, batch=1, log_every=1)
@@ -67,7 +70,7 @@ def test_the_global_batch_is_the_same_however_it_is_split(tmp_path):
     from deva_bench.models.deva.config import get_config
 
     cfg = get_config("tiny")
-    ds = _dataset_for(cfg, write_data(tmp_path / "d"))
+    ds = dataset_for(cfg, write_data(tmp_path / "d"))
     idx = list(range(len(ds)))
     one = BatchSampler(ds, idx, 2, seed=3, accumulate=4, world=1)
     ranks = [BatchSampler(ds, idx, 2, seed=3, accumulate=2, world=2, rank=r) for r in (0, 1)]

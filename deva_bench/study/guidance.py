@@ -27,13 +27,13 @@ def guidance_figure(ckpt: Path, demos: Path, dest: Path, frame: float = 0.5) -> 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from deva_bench.models.deva.train import _dataset_for
+    from deva_bench.models.deva.train_setup import dataset_for
     from deva_bench.policy.base import EpisodeInfo
     from deva_bench.policy.deva import DevaPolicy
 
     pol = DevaPolicy(checkpoint=str(ckpt))
     cfg = pol.cfg
-    ds = _dataset_for(cfg, Path(demos))
+    ds = dataset_for(cfg, Path(demos))
     seed = (json.loads((Path(ckpt) / "config.json").read_text(encoding="utf-8"))["meta"].get("stage1") or {}).get("seed", 0)
     _, val_idx = ds.split(cfg.train.val_fraction, seed)
     e = ds.index[val_idx[0]][0]

@@ -1,0 +1,71 @@
+"""Evaluation in the training loop: every ``--eval-every`` steps a snapshot of the weights is
+evaluated by ``deva-bench run SUITE --policy deva`` in the background (:func:`launch_eval`);
+:func:`check_eval` validates the options before anything is written, :func:`wait_evals` collects
+the exit statuses."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from deva_bench.errors import UsageError
+
+if TYPE_CHECKING:
+    from deva_bench.models.deva.model import DevaModel
+
+
+def eval_command(suite: str, checkpoint: Path, run_out: Path, args=None) -> list[str]:
+    """The ``deva-bench run`` command line that evaluates ``checkpoint`` on ``suite`` into ``run_out``."""
+    return [sys.executable, "-m", "deva_bench", "run", suite, "--policy", "deva", "--policy-arg",
+            f"checkpoint={checkpoint}", "--out", str(run_out), "--no-progress", *(args or [])]
+
+
+def check_eval(suite: str | None, every: int | None, args=None) -> None:
+    """UsageError unless the evaluation options make a valid ``deva-bench run`` (before anything is written)."""
+    if not every and not suite and not args:
+        return
+    if not every or every < 1 or not suite:
+        raise UsageError("periodic evaluation needs both --eval-every N (N >= 1) and --eval SUITE")
+    from deva_bench.commands.parser import build_parser
+    from deva_bench.protocol import resolve_suites
+
+    resolve_suites(suite)       # an unknown suite is a UsageError naming the valid ones
+    bad = [a for a in (args or []) if a.split("=", 1)[0] in ("--policy", "--out", "--resume")
+           or a.startswith("--policy-arg=checkpoint=")]
+    if bad:
+        raise UsageError(f"--eval-arg {bad[0]}: the training sets the policy, its checkpoint and --out itself")
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err):
+            build_parser().parse_args(eval_command(suite, Path("x"), Path("y"), args)[3:])
+    except SystemExit:
+        raise UsageError(f"--eval-arg {' '.join(args or [])}: not valid for deva-bench run "
+                         f"({err.getvalue().strip().splitlines()[-1] if err.getvalue().strip() else 'bad arguments'})"
+                         ) from None
+
+
+def launch_eval(out: Path, step: int, model: DevaModel, state: dict, stats: dict, meta: dict, suite: str,
+                args=None):
+    """Snapshot ``state`` as checkpoint ``out/eval/step-<step>`` and start ``deva-bench run`` on it in
+    the background (its output in ``run.log`` beside it); returns (record, process)."""
+    import subprocess
+
+    from deva_bench.models.deva.checkpoint import save_checkpoint
+
+    snap = out / "eval" / f"step-{step + 1}"
+    save_checkpoint(snap, model, stats, {**meta, "eval_of": str(out), "eval_step": step + 1}, state=state)
+    run_out = snap / "run"
+    with open(snap / "run.log", "w") as log:
+        proc = subprocess.Popen(eval_command(suite, snap.resolve(), run_out.resolve(), args), stdout=log,
+                                stderr=subprocess.STDOUT, cwd=Path.cwd())
+    return {"step": step + 1, "checkpoint": str(snap), "run": str(run_out), "suite": suite}, proc
+
+
+def wait_evals(procs) -> None:
+    """Wait for the background evaluations; each record gets its exit status."""
+    for rec, proc in procs:
+        rec["returncode"] = proc.wait()
+    procs.clear()

@@ -1,0 +1,140 @@
+"""The resumable train state in a checkpoint directory: ``resume-<phase>-<step>.weights/.optimizer.safetensors``
+(weights; AdamW moments and the torch RNG) and ``train_state.json`` naming them (step, scheduler,
+param groups, the batch sampler's RNG and global batch, meta, stats), written last: the commit
+point, so a kill at any moment leaves the previous consistent state. No pickle."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from deva_bench.errors import UsageError
+from deva_bench.models.deva.checkpoint import CONFIG, read_config, write_json
+from deva_bench.models.deva.model import DevaModel
+from deva_bench.models.deva.sampler import BatchSampler
+
+STATE = "train_state.json"
+
+
+def save_train_state(out: Path, phase, step: int, model: DevaModel, opt, sched, sampler: BatchSampler,
+                     meta: dict, stats: dict, *, weights: dict | None = None, optim_state: dict | None = None) -> None:
+    """The resume state of ``step``: ``resume-<phase>-<step>.weights/.optimizer.safetensors`` (weights;
+    AdamW moments and the torch RNG), then ``train_state.json`` naming them (step, scheduler, param
+    groups, the data position -- the batch sampler's RNG and its global batch: batch, accumulate,
+    processes --, meta, stats): the JSON is the commit point, so a kill at any moment leaves the
+    previous consistent state. No pickle. ``weights`` / ``optim_state``: full states gathered from
+    a sharded model (:mod:`~deva_bench.models.deva.distributed`), in the one-process layout."""
+    from safetensors.torch import save_file
+
+    sd = optim_state if optim_state is not None else opt.state_dict()
+    tensors, scalars = {"rng.torch": torch.get_rng_state()}, {}
+    for pid, st in sd["state"].items():
+        for k, v in st.items():
+            if torch.is_tensor(v):
+                tensors[f"state.{pid}.{k}"] = v.detach().to("cpu").contiguous()
+            else:
+                scalars[f"{pid}.{k}"] = v
+    tag = f"resume-{phase}-{step}"
+    files = {"weights": f"{tag}.weights.safetensors", "optimizer": f"{tag}.optimizer.safetensors"}
+    if weights is None:
+        weights = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
+    for name, data in (("weights", weights), ("optimizer", tensors)):
+        tmp = out / (files[name] + ".tmp")
+        save_file(data, str(tmp), metadata={"step": str(step)})
+        tmp.replace(out / files[name])
+    write_json(out / STATE, {"phase": phase, "step": step, "files": files, "param_groups": sd["param_groups"],
+                             "scalars": scalars, "scheduler": sched.state_dict(),
+                             "numpy_rng": sampler.rng.bit_generator.state,
+                             "batch": {"batch": sampler.batch, "accumulate": sampler.accumulate,
+                                       "processes": sampler.world, "global": sampler.global_batch},
+                             "meta": meta, "stats": stats})
+    for f in out.glob("resume-*.safetensors"):
+        if f.name not in files.values():
+            f.unlink(missing_ok=True)
+
+
+def read_train_state(out: Path) -> dict:
+    """The parsed ``train_state.json`` of ``out``; a UsageError naming it when unreadable."""
+    try:
+        return json.loads((out / STATE).read_text())
+    except (OSError, ValueError) as e:
+        raise UsageError(f"--resume {out}: unreadable {STATE} ({e})") from None
+
+
+def saved_global_batch(doc: dict, batch: int) -> dict:
+    """The resume state's global batch (batch, accumulate, processes, global); a state written
+    before accumulation existed: ``batch`` (the config's), accumulate 1, one process."""
+    return doc.get("batch") or {"batch": batch, "accumulate": 1, "processes": 1, "global": batch}
+
+
+def resume_accumulate(doc: dict, batch: int, accumulate: int | None, world: int) -> int:
+    """The accumulation that keeps the resume state ``doc``'s global batch with micro-batch ``batch``
+    on ``world`` processes (``accumulate``: the one asked for, checked); a UsageError when none does."""
+    saved = saved_global_batch(doc, batch)
+    if accumulate is None:
+        accumulate, rest = divmod(saved["global"], batch * world)
+        if rest or accumulate < 1:
+            raise UsageError(f"--resume: the run's global batch is {saved['global']} (batch {saved['batch']} x "
+                             f"accumulate {saved['accumulate']} x {saved['processes']} process(es)); batch "
+                             f"{batch} on {world} process(es) cannot make it: pass --batch/--accumulate")
+    if batch * accumulate * world != saved["global"]:
+        raise UsageError(f"--resume: the run's global batch is {saved['global']}, batch {batch} x accumulate "
+                         f"{accumulate} x {world} process(es) is {batch * accumulate * world}")
+    return accumulate
+
+
+def load_train_state(out: Path, opt, sched, sampler: BatchSampler, *, model=None, params=None, dist=None) -> int:
+    """Restore the optimizer, scheduler and RNG states of :func:`save_train_state`; returns the next
+    step. With an active ``dist`` the one-process optimizer state is spread over the shards of
+    ``model`` (``params``: the optimizer's parameters, in order)."""
+    from safetensors.torch import load_file
+
+    from deva_bench.models.deva.distributed import Dist, load_optimizer_state
+
+    doc = read_train_state(out)
+    try:
+        tensors = load_file(str(out / doc["files"]["optimizer"]))
+    except (OSError, ValueError) as e:
+        raise UsageError(f"--resume {out}: unreadable optimizer state ({e})") from None
+    state: dict[int, dict] = {}
+    for name, v in tensors.items():
+        if name.startswith("state."):
+            _, pid, key = name.split(".", 2)
+            state.setdefault(int(pid), {})[key] = v
+    for name, v in doc["scalars"].items():
+        pid, key = name.split(".", 1)
+        state.setdefault(int(pid), {})[key] = v
+    try:
+        load_optimizer_state(model, opt, params, {"state": state, "param_groups": doc["param_groups"]},
+                             dist or Dist())
+    except (ValueError, KeyError, IndexError) as e:
+        raise UsageError(f"--resume {out}: optimizer state does not fit the model ({e})") from None
+    sched.load_state_dict(doc["scheduler"])
+    torch.set_rng_state(tensors["rng.torch"])
+    sampler.rng.bit_generator.state = doc["numpy_rng"]
+    return int(doc["step"]) + 1
+
+
+def model_from_train_state(out: Path, stage: int, device: str):
+    """(model, stats, meta) of the unfinished training of ``stage`` in ``out`` (its last resume state)."""
+    from safetensors.torch import load_file
+
+    from deva_bench.models.deva.checkpoint import check_state
+    from deva_bench.models.deva.config import DevaConfig
+
+    if not (out / STATE).is_file():
+        what = "a finished training (nothing to resume)" if (out / CONFIG).is_file() else "no training to resume"
+        raise UsageError(f"--resume: {out} holds {what}")
+    doc = read_train_state(out)
+    progress = doc["meta"].get("progress", {})
+    if progress.get("stage") != stage:
+        raise UsageError(f"--resume: {out} is a stage {progress.get('stage')} training, not stage {stage}")
+    model = DevaModel(DevaConfig.from_dict(read_config(out)["config"])).to(device)
+    try:
+        found = load_file(str(out / doc["files"]["weights"]), device=device)
+    except (OSError, ValueError) as e:
+        raise UsageError(f"--resume {out}: unreadable weights ({e})") from None
+    check_state(model.state_dict(), found, f"--resume {out}")
+    model.load_state_dict(found)
+    return model, doc["stats"], doc["meta"]
