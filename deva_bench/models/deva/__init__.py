@@ -5,6 +5,8 @@ Modules: ``config`` (tiny / paper configurations, no torch), ``layers`` (attenti
 ``action_dit`` (flow-matching action expert with bridge tokens), ``dpt`` (affordance / depth
 decoders), ``model`` (the assembled DevaModel: losses, fusion, joint sampling), ``losses``,
 ``normalize`` (action normalisation, numpy), ``data`` (npz episodes, numpy), ``checkpoint``
-(safetensors + JSON config), ``train`` (two-stage training loop), ``params`` (parameter counts).
+(safetensors + JSON config), ``train`` (two-stage training: ``train_stage``; its pieces
+``train_setup``, ``sampler``, ``train_loop``, ``train_state``, ``train_history``, ``heldout``,
+``train_eval``), ``params`` (parameter counts).
 Importing this package imports nothing heavy; the submodules import torch.
 """

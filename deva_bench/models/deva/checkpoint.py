@@ -1,6 +1,6 @@
 """DeVA checkpoints: a directory with ``model.safetensors`` (weights; no pickle) and
 ``config.json`` (``{"format": "deva-bench/deva-v1", "config": {...}, "stats": {...}, "meta": {...}}``),
-both written atomically. While a training runs, :mod:`deva_bench.models.deva.train` adds
+both written atomically. While a training runs, :mod:`deva_bench.models.deva.train_state` adds
 ``resume-*.safetensors`` + ``train_state.json`` (resume state) next to them.
 
 Loading checks every tensor against the config's model and names the first mismatch.

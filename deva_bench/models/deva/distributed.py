@@ -13,7 +13,7 @@ stage-2 decoders) are left out of the sharding: replicated, never reduced. On CU
 parameters are bf16 and gradients reduced in fp32 (``MixedPrecisionPolicy``; inputs are not cast,
 bf16 autocast does the matmuls as in one process), on CPU everything is fp32.
 
-Checkpoints stay in the single-process format of :mod:`deva_bench.models.deva.train`:
+Checkpoints stay in the single-process format of :mod:`deva_bench.models.deva.train_state`:
 :func:`full_model_state` / :func:`full_optimizer_state` gather the full tensors to rank 0 (CPU),
 keyed as a one-process model / optimizer would be, and :func:`load_optimizer_state` spreads such a
 state over the shards. A run can be resumed under another process count when its global batch
