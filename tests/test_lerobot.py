@@ -186,6 +186,41 @@ def test_spec_mismatch_is_exit_2_before_the_server_starts(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+SAMPLE_ACTIONS = textwrap.dedent("""
+    import json, sys, numpy as np, torch
+    from deva_bench.policy.base import EpisodeInfo
+    from deva_bench.policy.lerobot.server import LeRobotLocalPolicy
+    pol = LeRobotLocalPolicy(path=sys.argv[1], threads=1)
+    obs = {"images": {"corner2": np.full((128, 128, 3), 100, np.uint8)}, "state": np.zeros(4, np.float32),
+           "instruction": "push the drawer closed"}
+    def start(slot, seed):
+        pol.reset(slot, EpisodeInfo("metaworld_mt10", 0, "t", "push", seed=seed, episode=0))
+    def act(slot):
+        return pol.act([slot], [obs])[0].tolist()
+    def episode(seed, slot=0):
+        start(slot, seed)
+        return [act(slot) for _ in range(3)]
+    a = episode(0)
+    torch.rand(7)                        # someone else draws from torch's global RNG
+    b, c = episode(0), episode(1)
+    start(0, 0), start(1, 0)             # two slots, same episode seed, interleaved
+    inter = [(act(0), act(1)) for _ in range(3)]
+    print(json.dumps({"a": a, "b": b, "c": c, "slot0": [x for x, _ in inter], "slot1": [y for _, y in inter]}))
+""")
+
+
+@needs_venv
+def test_lerobot_sampling_is_seeded_by_the_episode(policies):
+    """Diffusion Policy samples its noise from torch's RNG: the same episode key gives the same
+    actions (whatever ran before it, whichever slot it runs in, interleaved with other slots), another
+    seed others."""
+    p = lerobot_run(SAMPLE_ACTIONS, policies["diffusion"])
+    assert p.returncode == 0, p.stderr[-3000:]
+    r = json.loads(p.stdout.strip().splitlines()[-1])
+    assert r["a"] == r["b"] == r["slot0"] == r["slot1"]
+    assert r["c"] != r["a"]
+
+
 @needs_venv
 @pytest.mark.sim
 def test_unloadable_folder_is_a_recorded_episode_error(tmp_path):

@@ -9,11 +9,16 @@ step as lerobot's ``SyncInferenceEngine``: ``prepare_observation_for_inference``
 ``select_action`` -> postprocessor. ``select_action`` keeps the policy's own action queue
 (``n_action_steps``) and observation history, so each call returns one action (chunk of 1) and every
 slot has its own copy of the policy and processors; ``reset`` clears that slot's copy.
+
+lerobot's samplers (Diffusion Policy's noise, ...) draw from torch's global RNG; every ``act`` of a
+slot reseeds it (inside ``torch.random.fork_rng``, so nothing else's draws move) from the episode key
+and the slot's call count: the same episode gives the same actions in any slot, after anything.
 """
 from __future__ import annotations
 
 import copy
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -21,6 +26,7 @@ import numpy as np
 
 from deva_bench.errors import UsageError
 from deva_bench.policy.base import EpisodeInfo, Policy
+from deva_bench.policy.baselines import episode_seed
 from deva_bench.policy.lerobot.features import STATE_KEY, read_features
 from deva_bench.policy.lerobot.venv import SETUP_SCRIPT
 
@@ -69,6 +75,7 @@ class LeRobotLocalPolicy(Policy):
                                     preprocessor_overrides={"device_processor": {"device": str(self.device)}})
         self._base = (policy, pre, post)
         self._slots: dict[int, tuple[Any, Any, Any]] = {}
+        self._draws: dict[int, list[int]] = {}     # slot -> [episode seed, act calls so far]
 
     def _slot(self, slot: int):
         if slot not in self._slots:
@@ -78,6 +85,18 @@ class LeRobotLocalPolicy(Policy):
     def reset(self, slot: int, episode: EpisodeInfo) -> None:
         for part in self._slot(slot):
             part.reset()
+        self._draws[slot] = [episode_seed(episode, "lerobot"), 0]
+
+    @contextmanager
+    def _seeded(self, slot: int):
+        """torch's RNG seeded from ``slot``'s episode and call count for one ``act``, then restored."""
+        draws = self._draws.setdefault(slot, [0, 0])
+        seed = int(np.random.SeedSequence(draws).generate_state(1, np.uint64)[0] >> 1)
+        draws[1] += 1
+        cuda = [self.device.index or 0] if self.device.type == "cuda" else []
+        with self._torch.random.fork_rng(devices=cuda):
+            self._torch.manual_seed(seed)
+            yield
 
     def _observation(self, obs: Mapping[str, Any]) -> dict[str, np.ndarray]:
         out = {key: np.array(obs["images"][cam], dtype=np.uint8) for key, cam in self.features.cameras.items()}
@@ -89,7 +108,7 @@ class LeRobotLocalPolicy(Policy):
         chunks = []
         for slot, obs in zip(slots, observations):
             policy, pre, post = self._slot(slot)
-            with self._torch.inference_mode():
+            with self._seeded(slot), self._torch.inference_mode():
                 batch = self._prepare(self._observation(obs), self.device, str(obs.get("instruction") or ""))
                 action = post(policy.select_action(pre(batch)))
             chunks.append(action.reshape(1, -1).float().cpu().numpy())
