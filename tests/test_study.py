@@ -160,3 +160,24 @@ def test_small_study_resume_takes_new_rows_but_not_changed_ones(small_study, tmp
     assert main(["study", str(_write(tmp_path, changed, "c.yaml")), "--out", str(out), "--resume"]) == 2
     assert "row decoupled" in capsys.readouterr().err
     assert _mtimes(out) == before
+
+
+def test_the_guidance_figure_shown_is_the_studys_own(tmp_path):
+    """guidance.json of another row (guidance_figure changed on --resume, or removed) is not shown
+    as this study's figure; the figure row's own record is."""
+    from dataclasses import replace
+
+    from deva_bench.study.run import build_table
+    from deva_bench.study.spec import parse_study
+
+    study = parse_study(SMALL)
+    out = tmp_path / "out"
+    out.mkdir()
+    record = {"checkpoint": str(out / "work" / "action_only" / "stage2"), "episode": "e.npz", "step": 3,
+              "png": str(out / "guidance.png"), "heldout_losses": {"steps": 4, "heldout_episodes": 1}}
+    (out / "guidance.json").write_text(json.dumps(record))
+    assert build_table(study, out)["guidance"] is None
+    record["checkpoint"] = str(out / "work" / "decoupled" / "stage2")
+    (out / "guidance.json").write_text(json.dumps(record))
+    assert build_table(study, out)["guidance"] == record
+    assert build_table(replace(study, guidance_figure=None), out)["guidance"] is None

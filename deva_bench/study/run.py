@@ -102,11 +102,21 @@ def run_study(study: Study, out: str | Path, resume: bool = False, lock: str | N
     return table
 
 
+def _guidance_record(study: Study, out: Path) -> dict | None:
+    """What ``guidance.json`` holds if it was made from the study's ``guidance_figure`` row (not a
+    row named before a ``--resume`` changed or removed it), else None."""
+    dest = out / "guidance.json"
+    if not study.guidance_figure or not dest.is_file():
+        return None
+    rec = json.loads(dest.read_text(encoding="utf-8"))
+    return rec if Path(rec.get("checkpoint") or "").parent.name == study.guidance_figure else None
+
+
 def _guidance(study: Study, out: Path) -> None:
     """``guidance.png`` + ``guidance.json``: predicted vs target maps and held-out decoder losses."""
     dest = out / "guidance.json"
     ckpt = out / "work" / study.guidance_figure / "stage2"
-    if dest.is_file() or steps._finished(ckpt, 2) is None:
+    if _guidance_record(study, out) is not None or steps._finished(ckpt, 2) is None:
         return
     from deva_bench.study.guidance import guidance_figure
 
@@ -174,7 +184,6 @@ def build_table(study: Study, out: Path) -> dict:
         if final["status"] == "done":
             curve.append({"row": name, "step": study.stage2_steps, "run": final["run"], "successes": final["successes"],
                           "episodes": final["episodes"], "rate": final["rate"], "wilson95": final["wilson95"]})
-    guidance = out / "guidance.json"
-    return {"guidance": json.loads(guidance.read_text(encoding="utf-8")) if guidance.is_file() else None,
+    return {"guidance": _guidance_record(study, out),
             "format": "deva-bench/study-v1", "study": study.to_json(), "demos": {"run": str(out / "demos"),
             "episodes": n_demos}, "rows": rows, "curve": curve, "command": " ".join(sys.argv)}
