@@ -8,7 +8,8 @@ from __future__ import annotations
 import json
 
 HELP = ("measure harness overheads (e.g. --mode remote: latency added by the websocket protocol; "
-        "--mode render: lazy rendering vs an official-style LIBERO loop)")
+        "--mode render: lazy rendering vs an official-style LIBERO loop; --mode dataset-memory: DeVA training "
+        "data RSS, eager vs lazy)")
 
 MODES = {
     "remote": "deva_bench.bench.remote:bench_remote",
@@ -19,6 +20,7 @@ MODES = {
     "deva-params": "deva_bench.bench.deva:bench_deva_params",
     "render": "deva_bench.bench.render:bench_render",
     "render-threads": "deva_bench.bench.render:bench_render_threads",
+    "dataset-memory": "deva_bench.bench.dataset:bench_dataset_memory",
 }
 
 

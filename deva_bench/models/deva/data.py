@@ -24,9 +24,19 @@ a[t : t + chunk] (padded with the last action; with ``delta_dims`` those dims re
 state at t, the paper's YAM mask) and the state at t. Normalisation: ``norm`` ``minmax``
 (symmetric translation dims 0-2 for actions) or ``percentile`` (1st / 99th, actions and states).
 :func:`dataset_spec` reads what a directory holds (cameras, layout, dims) for a fresh config.
+
+Episodes are read lazily: the constructor checks every file up front (one member at a time: keys,
+lengths, relative depth, that the frames and targets tile), keeping only actions, states and
+instructions; a sample reads its episode from disk and tiles it, through a per-process LRU cache
+of tiled episodes bounded by ``cache_mb`` (``None``: every episode stays once read, the memory an
+eager loader needs). Resident memory per process is bounded by the cache, not by the dataset.
 """
 from __future__ import annotations
 
+import zipfile
+import zlib
+from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,27 +49,53 @@ from deva_bench.models.deva.targets import tiled_targets
 from deva_bench.models.deva.tiling import LAYOUTS, tile
 
 REQUIRED = ("actions", "state", "instruction")
+DEFAULT_CACHE_MB = 512          # tiled episodes kept per process (LRU)
+_READ_ERRORS = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error)
 
 
 def read_episode(path: Path, cameras: tuple[str, ...]) -> dict:
     """Load and check one episode file; UsageError naming the file and the missing key."""
     try:
         data = npz.read_episode(path)
-    except (OSError, ValueError) as e:
+    except _READ_ERRORS as e:
         raise UsageError(f"{path}: not a readable npz episode ({e})") from None
+    _check(path, {k: np.shape(v) for k, v in data.items()}, cameras, data.get)
+    return data
+
+
+def _check(path: Path, shapes: dict[str, tuple], cameras: tuple[str, ...], member) -> int:
+    """The episode's step count; UsageError unless it has the config's keys, one length and
+    relative depth. ``shapes``: every member's shape; ``member(key)``: that member's array."""
     need = list(REQUIRED) + [f"images_{c}" for c in cameras]
-    missing = [k for k in need if k not in data]
+    missing = [k for k in need if k not in shapes]
     if missing:
-        have = sorted(k for k in data if k.startswith("images_"))
+        have = sorted(k for k in shapes if k.startswith("images_"))
         raise UsageError(f"{path}: missing {missing[0]!r} (episode has {have or 'no images'}; "
                          f"config wants cameras {list(cameras)})")
-    t = len(data["actions"])
-    for k, v in data.items():
-        if k != "instruction" and len(v) != t:
-            raise UsageError(f"{path}: {k!r} has {len(v)} steps, actions has {t}")
+    t = shapes["actions"][0] if shapes["actions"] else 0
+    for k, shape in shapes.items():
+        if k != "instruction" and (shape[0] if shape else None) != t:
+            raise UsageError(f"{path}: {k!r} has {shape[0] if shape else 'no'} steps, actions has {t}")
     for c in cameras:
-        _check_relative_depth(path, f"depth_{c}", data.get(f"depth_{c}"))
-    return data
+        if f"depth_{c}" in shapes:
+            _check_relative_depth(path, f"depth_{c}", member(f"depth_{c}"))
+    return t
+
+
+def _member_shapes(z) -> dict[str, tuple]:
+    """Every member's shape from its npy header (no data decompressed beyond the header)."""
+    out = {}
+    for k in z.files:
+        name = k + ".npy" if k + ".npy" in z.zip.namelist() else k
+        with z.zip.open(name) as f:
+            version = np.lib.format.read_magic(f)
+            if version == (1, 0):
+                out[k] = np.lib.format.read_array_header_1_0(f)[0]
+            elif version == (2, 0):
+                out[k] = np.lib.format.read_array_header_2_0(f)[0]
+            else:
+                out[k] = z[k].shape
+    return out
 
 
 def _check_relative_depth(path: Path, key: str, depth: np.ndarray | None) -> None:
@@ -86,53 +122,159 @@ class Sample:
     depth_valid: np.ndarray | None  # (1+F, h, w) 1 where the target depth is defined (from NaN)
 
 
+@dataclass(frozen=True)
+class _EpisodeFile:
+    """What the up-front check keeps of one episode file (the rest is read per sample)."""
+    path: Path
+    actions: np.ndarray
+    state: np.ndarray
+    instruction: str
+    stamp: tuple[int, int]      # (size, mtime_ns) when checked: a file changed since is an error
+
+
+class _TiledCache:
+    """Tiled episodes by index, least recently used evicted beyond ``limit`` bytes (None: no limit);
+    the episode just read always stays."""
+
+    def __init__(self, limit: int | None):
+        self.limit, self.items, self.bytes, self.hits, self.misses = limit, OrderedDict(), 0, 0, 0
+
+    def get(self, e: int, load) -> dict:
+        if e in self.items:
+            self.hits += 1
+            self.items.move_to_end(e)
+            return self.items[e]
+        self.misses += 1
+        ep = load(e)
+        size = sum(v.nbytes for v in ep.values() if isinstance(v, np.ndarray))
+        while self.items and self.limit is not None and self.bytes + size > self.limit:
+            _, old = self.items.popitem(last=False)
+            self.bytes -= sum(v.nbytes for v in old.values() if isinstance(v, np.ndarray))
+        self.items[e], self.bytes = ep, self.bytes + size
+        return ep
+
+
+class _Episodes(Sequence):
+    """``ds.episodes[e]``: episode ``e`` tiled (``frames``, targets, ``actions``, ``state``,
+    ``instruction``), read through the dataset's cache."""
+
+    def __init__(self, ds: "EpisodeDataset"):
+        self.ds = ds
+
+    def __len__(self) -> int:
+        return len(self.ds.files)
+
+    def __getitem__(self, e: int) -> dict:
+        if not isinstance(e, (int, np.integer)) or not -len(self) <= e < len(self):
+            raise IndexError(f"episode {e!r} of {len(self)}")
+        return self.ds.cache.get(int(e) % len(self), self.ds._tiled)
+
+
 class EpisodeDataset:
     """All episodes of a directory (``*.npz``), tiled and indexed by (episode, t). Frames are
     tiled to ``size``; the guidance targets to ``target_size`` (default ``size``: what the
-    decoders output) by :func:`~deva_bench.models.deva.targets.tiled_targets`."""
+    decoders output) by :func:`~deva_bench.models.deva.targets.tiled_targets`. Every file is
+    checked here; samples read their episode lazily through a cache of ``cache_mb`` MB of tiled
+    episodes (None: unbounded)."""
 
     def __init__(self, directory: Path, cameras: tuple[str, ...], layout: str, size: tuple[int, int],
                  future_frames: int, stride: int, chunk: int, norm: str = "minmax",
                  delta_dims: list[int] | tuple[int, ...] = (), target_size: tuple[int, int] | None = None,
-                 contiguous: bool = False):
+                 contiguous: bool = False, cache_mb: float | None = DEFAULT_CACHE_MB):
         files = sorted(f for f in Path(directory).glob("*.npz") if not f.name.endswith(".tmp.npz"))
         if not files:
             raise UsageError(f"no episodes (*.npz) in {directory}; see docs/deva.md for the format")
         self.future, self.stride, self.chunk, self.delta_dims = future_frames, stride, chunk, list(delta_dims)
         self.contiguous = contiguous
-        self.episodes = []
+        self.cameras, self.layout, self.size = tuple(cameras), layout, tuple(size)
+        self.target_size = tuple(target_size or size)
+        self._files: list[_EpisodeFile] = []
+        keys: list[set[str]] = []
         for f in files:
-            ep = read_episode(f, cameras)
-            if len(ep["actions"]) == 0:
-                continue
-            tiled = {"frames": np.stack([tile([ep[f"images_{c}"][i] for c in cameras], layout, size)
-                                         for i in range(len(ep["actions"]))]),
-                     **tiled_targets(ep, cameras, layout, size, target_size or size)}
-            tiled.update(actions=ep["actions"], state=ep["state"], instruction=ep["instruction"])
-            self.episodes.append(tiled)
-        if not self.episodes:
+            checked = self._check_file(f)
+            if checked is not None:
+                self._files.append(checked[0])
+                keys.append(checked[1])
+        if not self._files:
             raise UsageError(f"all episodes in {directory} are empty")
-        self.index = [(e, t) for e, ep in enumerate(self.episodes) for t in range(len(ep["actions"]))]
-        self.has_affordance = all("affordance" in ep for ep in self.episodes)
-        self.has_depth = all("depth" in ep for ep in self.episodes)
-        self.files = [f for f in files]
-        self.action_norm = Normalizer.fit(np.concatenate([self._chunk_rows(ep) for ep in self.episodes]), mode=norm)
-        self.state_norm = Normalizer.fit(np.concatenate([ep["state"] for ep in self.episodes]), mode=norm, symmetric=())
+        self.files = [ep.path for ep in self._files]
+        self.index = [(e, t) for e, ep in enumerate(self._files) for t in range(len(ep.actions))]
+        self.has_affordance = all(all(f"affordance_{c}" in k for c in self.cameras) for k in keys)
+        self.has_depth = all(all(f"depth_{c}" in k for c in self.cameras) for k in keys)
+        self.cache = _TiledCache(None if cache_mb is None else int(cache_mb * 2 ** 20))
+        self.episodes = _Episodes(self)
+        self.action_norm = Normalizer.fit(np.concatenate([self._chunk_rows(ep) for ep in self._files]), mode=norm)
+        self.state_norm = Normalizer.fit(np.concatenate([ep.state for ep in self._files]), mode=norm, symmetric=())
 
-    def _chunk_rows(self, ep) -> np.ndarray:
+    def _wanted(self, keys) -> list[str]:
+        """The members a tiled episode is made of: the config's images and guidance maps."""
+        want = [f"images_{c}" for c in self.cameras] + [f"{m}_{c}" for m in ("affordance", "depth") for c in self.cameras]
+        return [k for k in want if k in keys]
+
+    def _check_file(self, path: Path) -> tuple[_EpisodeFile, set[str]] | None:
+        """Check one file, a member at a time (None for an empty episode): the checks of
+        :func:`read_episode`, every member it trains on readable, and its first step tiled."""
+        try:
+            stat = path.stat()
+            with np.load(path, allow_pickle=False) as z:
+                first: dict[str, np.ndarray] = {}
+
+                def member(k: str) -> np.ndarray:       # decoded once; only its first step is kept
+                    v = z[k]
+                    first[k] = v[:1].copy()
+                    return v
+
+                shapes = _member_shapes(z)
+                t = _check(path, shapes, self.cameras, member)
+                if t == 0:
+                    return None
+                for k in self._wanted(shapes):
+                    if k not in first:
+                        member(k)
+                head = {"actions": z["actions"], "state": z["state"], "instruction": str(z["instruction"])}
+        except _READ_ERRORS as e:
+            raise UsageError(f"{path}: not a readable npz episode ({e})") from None
+        try:
+            tile([first[f"images_{c}"][0] for c in self.cameras], self.layout, self.size)
+            tiled_targets(first, self.cameras, self.layout, self.size, self.target_size)
+        except (ValueError, IndexError) as e:
+            shapes_seen = {k: tuple(shapes[k]) for k in first}
+            raise UsageError(f"{path}: its images / maps do not tile into {self.layout} {self.size} ({e}; "
+                             f"shapes {shapes_seen})") from None
+        return _EpisodeFile(path, head["actions"], head["state"], head["instruction"],
+                            (stat.st_size, stat.st_mtime_ns)), set(shapes)
+
+    def _tiled(self, e: int) -> dict:
+        """Episode ``e`` read from its file and tiled (what the cache holds)."""
+        ep = self._files[e]
+        try:
+            stat = ep.path.stat()
+            if (stat.st_size, stat.st_mtime_ns) != ep.stamp:
+                raise UsageError(f"{ep.path}: changed on disk since the dataset was checked; restart on the new data")
+            with np.load(ep.path, allow_pickle=False) as z:
+                maps = {k: z[k] for k in self._wanted(z.files)}
+        except _READ_ERRORS as e:
+            raise UsageError(f"{ep.path}: not a readable npz episode ({e})") from None
+        n = len(ep.actions)
+        frames = np.stack([tile([maps[f"images_{c}"][i] for c in self.cameras], self.layout, self.size)
+                           for i in range(n)])
+        return {"frames": frames, **tiled_targets(maps, self.cameras, self.layout, self.size, self.target_size),
+                "actions": ep.actions, "state": ep.state, "instruction": ep.instruction}
+
+    def _chunk_rows(self, ep: _EpisodeFile) -> np.ndarray:
         """Every action the samples of ``ep`` hold (relative on the delta dims), as rows to fit on."""
         if not self.delta_dims:
-            return ep["actions"]
-        n = len(ep["actions"])
+            return ep.actions
+        n = len(ep.actions)
         idx = np.minimum(np.arange(n)[:, None] + np.arange(self.chunk)[None], n - 1)
-        rows = ep["actions"][idx].astype(np.float64)
-        rows[..., self.delta_dims] -= ep["state"][:, None, self.delta_dims]
+        rows = ep.actions[idx].astype(np.float64)
+        rows[..., self.delta_dims] -= ep.state[:, None, self.delta_dims]
         return rows.reshape(-1, rows.shape[-1])
 
     def split(self, fraction: float, seed: int = 0) -> tuple[list[int], list[int]]:
         """(train, held-out) sample indices: ``fraction`` of the episodes (at least one when there
         are two or more) held out, chosen by ``seed``."""
-        n = len(self.episodes)
+        n = len(self._files)
         k = 0 if n < 2 or fraction <= 0 else min(n - 1, max(1, int(round(fraction * n))))
         held = set(np.random.default_rng(seed).permutation(n)[:k].tolist())
         train = [i for i, (e, _) in enumerate(self.index) if e not in held]
