@@ -23,7 +23,7 @@ SMALL = {
         "action_only": {"variant": "action_only",
                         "set": ["affordance.enabled=false", "depth.enabled=false", "tokenizer.steps=3"]},
     },
-    "baselines": {"missing": {"policy": "random", "policy_args": {"path": "/nonexistent/deva-study-ckpt"}}},
+    "baselines": {"missing": {"policy": "deva", "policy_args": {"checkpoint": "/nonexistent/deva-study-ckpt"}}},
     "curve": {"variants": ["decoupled"], "steps": [3], "rollouts": 1},
     "latency": {"n": 1},
     "guidance_figure": "decoupled",
@@ -105,7 +105,7 @@ def test_small_study_table_matches_the_run_folders(small_study):
     _, out = small_study
     table = json.loads((out / "table.json").read_text())
     rows = {r["name"]: r for r in table["rows"]}
-    assert rows["missing"]["status"].startswith("not available: path /nonexistent/deva-study-ckpt")
+    assert rows["missing"]["status"].startswith("not available: checkpoint /nonexistent/deva-study-ckpt")
     for name in ("decoupled", "action_only"):
         r = rows[name]
         assert r["status"] == "done"
@@ -150,7 +150,7 @@ def test_small_study_resume_redoes_nothing(small_study, capsys):
 def test_small_study_resume_takes_new_rows_but_not_changed_ones(small_study, tmp_path, capsys):
     _, out = small_study
     before = _mtimes(out)
-    more = {**SMALL, "baselines": {**SMALL["baselines"], "later": {"policy": "random", "policy_args": {"path": "/nope2"}}}}
+    more = {**SMALL, "baselines": {**SMALL["baselines"], "later": {"policy": "lerobot", "policy_args": {"path": "/nope2"}}}}
     assert main(["study", str(_write(tmp_path, more)), "--out", str(out), "--resume"]) == 0
     rows = {r["name"]: r for r in json.loads((out / "table.json").read_text())["rows"]}
     assert rows["later"]["status"].startswith("not available") and rows["decoupled"]["status"] == "done"
@@ -181,3 +181,27 @@ def test_the_guidance_figure_shown_is_the_studys_own(tmp_path):
     (out / "guidance.json").write_text(json.dumps(record))
     assert build_table(study, out)["guidance"] == record
     assert build_table(replace(study, guidance_figure=None), out)["guidance"] is None
+
+
+@pytest.mark.parametrize("change,needles", [
+    ({"demos": {**SMALL["demos"], "policy_args": {"action_dimm": 4}}}, ("demos.policy_args", "'action_dimm'", "'action_dim'")),
+    ({"eval": {**SMALL["eval"], "policy_args": {"thread": 1}}}, ("eval.policy_args", "'thread'", "'threads'")),
+    ({"baselines": {"b": {"policy": "random", "policy_args": {"scael": 1}}}}, ("baselines.b.policy_args", "'scale'")),
+    ({"demos": {**SMALL["demos"], "policy": "scripted"}, "suite": "libero_spatial", "tasks": None}, ("demos.policy",)),
+])
+def test_policy_arguments_are_checked_before_anything_is_written(tmp_path, capsys, change, needles):
+    """A policy argument its adapter does not take is found when the study is read, not after the
+    demos were recorded and every variant trained (the policy is not made: nothing loads or starts)."""
+    from deva_bench.errors import UsageError
+    from deva_bench.protocol import load_suite
+    from deva_bench.study.spec import parse_study
+
+    doc = {**SMALL, **change}
+    if doc["tasks"] is None:                    # a suite whose simulator has no scripted expert
+        doc["tasks"] = [load_suite("libero_spatial").tasks[0]]
+        doc.pop("baselines")
+    with pytest.raises(UsageError) as e:
+        parse_study(doc)
+    assert all(n in str(e.value) for n in needles), e.value
+    if "baselines" in change:
+        _bad(tmp_path, capsys, doc, *needles)

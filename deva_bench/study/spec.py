@@ -140,15 +140,39 @@ def _variant_row(name: str, doc: Any, config: str) -> Row:
     return Row(name, "variant", overrides, description=str(doc.get("description") or ""))
 
 
-def _baseline_row(name: str, doc: Any) -> Row:
-    from deva_bench.policy.registry import load_declarations
+def _check_policy(policy: Any, args: dict, simulator: str, where: str) -> str:
+    """``policy`` is declared (an ``experts`` one has an expert for ``simulator``), its adapter is a
+    registered Policy class, and that class's constructor takes every name in ``args``: checked
+    without making the policy (nothing loads, no server starts). Returns ``policy``."""
+    import inspect
 
+    from deva_bench.policy.base import Policy
+    from deva_bench.policy.registry import check_finite, get_declaration, load_class, resolve_expert
+
+    if not isinstance(policy, str):
+        raise UsageError(f"{where}.policy: expected a policy name, got {policy!r}")
+    try:
+        decl = resolve_expert(get_declaration(policy), simulator)
+        check_finite(args, f"{where}.policy_args")
+        cls = load_class(decl.adapter, Policy, what=f"policy {policy!r} adapter")
+    except UsageError as e:
+        raise UsageError(f"{where}.policy: {e}") from None
+    params = inspect.signature(cls.__init__).parameters.values()
+    if any(p.kind is p.VAR_KEYWORD for p in params):
+        return policy
+    names = [p.name for p in params if p.name != "self" and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    for k in args:
+        if k not in names:
+            raise UsageError(f"{where}.policy_args: policy {policy!r} takes no argument {k!r}.{suggest(k, names)} "
+                             f"Valid: {', '.join(names)}")
+    return policy
+
+
+def _baseline_row(name: str, doc: Any, simulator: str) -> Row:
     where = f"baselines.{name}"
     doc = _keys(doc, BASELINE, where, required=("policy",))
-    known = load_declarations()
-    if doc["policy"] not in known:
-        raise UsageError(f"{where}.policy: unknown policy {doc['policy']!r}.{suggest(str(doc['policy']), known)}")
-    return Row(name, "baseline", policy=doc["policy"], policy_args=_args(doc, "policy_args", where),
+    args = _args(doc, "policy_args", where)
+    return Row(name, "baseline", policy=_check_policy(doc["policy"], args, simulator, where), policy_args=args,
                description=str(doc.get("description") or ""))
 
 
@@ -177,6 +201,9 @@ def parse_study(doc: Any, source: str = "study") -> Study:
     if not isinstance(suite, str):
         raise UsageError("suite: expected a suite name")
     tasks = _tasks(suite, doc["tasks"])
+    from deva_bench.protocol import load_suite
+
+    simulator = load_suite(suite).simulator
     demos = _keys(doc["demos"], DEMOS, "demos", required=("policy", "seeds", "rollouts"))
     ev = _keys(doc["eval"], EVAL, "eval", required=("seeds", "rollouts"))
     tr = _keys(doc["train"], TRAIN, "train", required=("stage1_steps", "stage2_steps"))
@@ -201,17 +228,14 @@ def parse_study(doc: Any, source: str = "study") -> Study:
     for n, b in baselines.items():
         if n in variants:
             raise UsageError(f"baselines.{n}: the name is also a variant")
-        rows.append(_baseline_row(_name(n, f"baselines.{n}"), b))
+        rows.append(_baseline_row(_name(n, f"baselines.{n}"), b, simulator))
     names = [r.name for r in rows]
     reference = doc.get("reference", "decoupled")
     if reference not in names:
         raise UsageError(f"reference: {reference!r} is not a row.{suggest(str(reference), names)} Rows: {', '.join(names)}")
-    demo_policy = demos["policy"]
-    from deva_bench.policy.registry import load_declarations
-
-    known = load_declarations()
-    if demo_policy not in known:
-        raise UsageError(f"demos.policy: unknown policy {demo_policy!r}.{suggest(str(demo_policy), known)}")
+    demo_args, eval_args = _args(demos, "policy_args", "demos"), _args(ev, "policy_args", "eval")
+    demo_policy = _check_policy(demos["policy"], demo_args, simulator, "demos")
+    _check_policy("deva", {**eval_args, "checkpoint": ""}, simulator, "eval")   # the checkpoint: each row's
     s1, s2 = _int(tr, "stage1_steps", "train"), _int(tr, "stage2_steps", "train")
     curve = _keys(doc.get("curve") or {}, CURVE, "curve")
     cv = tuple(curve.get("variants") or ())
@@ -242,10 +266,10 @@ def parse_study(doc: Any, source: str = "study") -> Study:
     return Study(
         name=name, description=str(doc.get("description") or ""), suite=suite, tasks=tasks,
         max_steps=max_steps, demo_policy=demo_policy, demo_seeds=demo_seeds,
-        demo_rollouts=_int(demos, "rollouts", "demos"), demo_policy_args=_args(demos, "policy_args", "demos"),
+        demo_rollouts=_int(demos, "rollouts", "demos"), demo_policy_args=demo_args,
         guidance=_bool(demos, "guidance", "demos", True),
         eval_seeds=eval_seeds, eval_rollouts=_int(ev, "rollouts", "eval"),
-        eval_policy_args=_args(ev, "policy_args", "eval"), config=config, stage1_steps=s1, stage2_steps=s2,
+        eval_policy_args=eval_args, config=config, stage1_steps=s1, stage2_steps=s2,
         batch=_int(tr, "batch", "train", 4), seed=_int(tr, "seed", "train", 0, low=0),
         threads=_int(tr, "threads", "train", 1), save_every=_int(tr, "save_every", "train", 50, low=0),
         reference=reference, rows=tuple(rows), curve_variants=cv, curve_steps=tuple(steps),
