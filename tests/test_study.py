@@ -205,3 +205,13 @@ def test_policy_arguments_are_checked_before_anything_is_written(tmp_path, capsy
     assert all(n in str(e.value) for n in needles), e.value
     if "baselines" in change:
         _bad(tmp_path, capsys, doc, *needles)
+
+
+def test_a_torn_study_json_is_a_one_line_error(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "study.json").write_text('{"name": "sma')
+    assert main(["study", str(_write(tmp_path, SMALL)), "--out", str(out), "--resume"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "study.json" in err and "unreadable" in err, err
+    assert (out / "study.json").read_text() == '{"name": "sma'     # left as it was

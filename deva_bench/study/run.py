@@ -8,6 +8,7 @@ Layout of ``OUT``: ``study.json`` (the validated study), ``demos/`` (the record 
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -30,7 +31,13 @@ def prepare_out(study: Study, out: Path, resume: bool) -> None:
     if stored.is_file():
         if not resume:
             raise UsageError(f"--out {out} already holds a study: pass --resume to continue it")
-        old = json.loads(stored.read_text(encoding="utf-8"))
+        try:
+            old = json.loads(stored.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as e:
+            raise UsageError(f"{stored}: unreadable ({type(e).__name__}: {str(e).splitlines()[0]}); "
+                             "use another --out") from None
+        if not isinstance(old, dict):
+            raise UsageError(f"{stored}: unreadable (not a JSON object); use another --out")
         new = study.to_json()
         changed = [k for k in sorted(set(old) | set(new))
                    if old.get(k) != new.get(k) and k not in PRESENTATION and k != "rows"]
@@ -42,7 +49,9 @@ def prepare_out(study: Study, out: Path, resume: bool) -> None:
     elif out.is_dir() and any(out.iterdir()) and not resume:
         raise UsageError(f"--out {out} is not empty: pass --resume to adopt the finished steps there, or choose another")
     out.mkdir(parents=True, exist_ok=True)
-    stored.write_text(json.dumps(study.to_json(), indent=1) + "\n", encoding="utf-8")
+    tmp = stored.with_name(STUDY_FILE + ".tmp")      # a kill never leaves a torn study.json
+    tmp.write_text(json.dumps(study.to_json(), indent=1) + "\n", encoding="utf-8")
+    os.replace(tmp, stored)
 
 
 def _switches(row) -> str:
