@@ -386,6 +386,27 @@ def test_a_kill_just_before_the_resume_state_commit_resumes_from_the_previous_st
     assert [r["total"] for r in _history(full)] == [r["total"] for r in _history(tmp_path / "cut")]
 
 
+def test_resume_goes_on_with_the_runs_seed(tmp_path, capsys):
+    """A run started with seed 3 and resumed without a seed keeps seed 3 (the held-out split, the
+    noise): it ends on the uninterrupted run's curve. Another seed on --resume is a one-line error."""
+    from deva_bench.models.deva.checkpoint import load_checkpoint
+    from deva_bench.models.deva.train import train_stage
+
+    d = write_dataset(tmp_path / "data", episodes=4)
+    kw = dict(overrides=["tokenizer.steps=1", "train.val_fraction=0.25"], steps=4, batch=2, save_every=2)
+    full = train_stage(1, d, out=tmp_path / "full", seed=3, **kw)
+    train_stage(1, d, out=tmp_path / "cut", seed=3, stop_after=3, **kw)
+    args = ["train", "deva", "--stage", "1", "--data", str(d), "--out", str(tmp_path / "cut"), "--resume"]
+    capsys.readouterr()
+    assert cli([*args, "--seed", "4"]) == 2
+    err = capsys.readouterr().err
+    assert "--seed 4: the training in" in err and "uses seed 3" in err and len(err.strip().splitlines()) == 1, err
+    assert cli(args) == 0
+    assert [r["total"] for r in _history(full)] == [r["total"] for r in _history(tmp_path / "cut")]
+    meta, meta_cut = load_checkpoint(full)[2], load_checkpoint(tmp_path / "cut")[2]
+    assert meta_cut["stage1"]["seed"] == 3 and meta_cut["stage1"]["heldout"] == meta["stage1"]["heldout"]
+
+
 def test_dataset_metadata_that_disagrees_is_a_one_line_error(tmp_path, capsys):
     d = write_dataset(tmp_path / "data")
     (d / "dataset.json").write_text(json.dumps({"metadata": {"cameras": None, "per_suite": {

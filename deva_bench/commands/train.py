@@ -43,7 +43,7 @@ def add_arguments(p):
     p.add_argument("--nproc", type=int, default=1,
                    help="processes on this machine, started with torchrun (FSDP full shard; one GPU each with "
                         "--device cuda, gloo on CPU)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=None, help="default 0; --resume: the run's own")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--log-every", type=int, default=10)

@@ -46,14 +46,15 @@ __all__ = ["train_stage", "check_eval"]       # what `deva-bench train` and the 
 
 def train_stage(stage: int, data: str | Path, *, config: str | None = None, init: str | None = None,
                 out: str | Path | None = None, overrides=None, steps: int | None = None,
-                batch: int | None = None, seed: int = 0, device: str = "cpu", log_every: int = 10,
+                batch: int | None = None, seed: int | None = None, device: str = "cpu", log_every: int = 10,
                 resume: bool = False, save_every: int | None = None, stop_after: int | None = None,
                 accumulate: int | None = None, eval_every: int | None = None, eval_suite: str | None = None,
                 eval_args=None, data_format: str = "auto", data_cache: str | Path | None = None) -> Path:
     """Train ``stage`` (1 or 2) on the npz episodes in ``data``; write and return the checkpoint dir.
 
     Default ``out``: ``checkpoints/deva_<config>_stage<N>``. Progress lines go to stdout.
-    ``resume``: continue the unfinished training in ``out``. ``stop_after``: stop (as if killed)
+    ``resume``: continue the unfinished training in ``out`` (with its seed; ``seed`` default 0).
+    ``stop_after``: stop (as if killed)
     after that many steps of this call, leaving a resumable checkpoint (tests). ``batch`` is the
     micro-batch of one process; a step averages ``accumulate`` of them on each of the torchrun
     processes (``WORLD_SIZE``; FSDP, :mod:`~deva_bench.models.deva.distributed`): the global batch is
@@ -105,8 +106,12 @@ def _episodes_dir(data: Path, fmt: str, cache, d) -> Path:
 def _train_stage(stage, data, out, d, *, config, init, overrides, steps, batch, seed, log_every, resume,
                  save_every, stop_after, accumulate, eval_every, eval_suite, eval_args) -> Path:
     """:func:`train_stage` after the arguments are checked: set up, run each phase not done yet, finish."""
+    if not resume and seed is None:
+        seed = 0
     model, stats, meta = _start_model(stage, data, out, d.device, resume=resume, config=config, init=init,
                                       overrides=overrides, seed=seed)
+    if resume:
+        seed = _resumed_seed(out, meta, seed)
     tc = _apply_train_options(model, steps, batch, save_every)
     if resume:      # the data position is a global batch: keep it, whatever the process count
         accumulate = resume_accumulate(read_train_state(out), tc.batch, accumulate, d.world)
@@ -135,6 +140,17 @@ def _start_model(stage, data, out, device, *, resume, config, init, overrides, s
                          "choose another --out")
     model, meta = model_for(stage, data, config, init, overrides, seed, device)
     return model, None, meta
+
+
+def _resumed_seed(out: Path, meta: dict, seed: int | None) -> int:
+    """The seed of the training resumed from ``out`` (its held-out split and noise depend on it);
+    ``seed``, when given, must be it. A resume state written before the seed was kept: ``seed`` or 0."""
+    saved = (meta.get("progress") or {}).get("seed")
+    if saved is None:
+        return 0 if seed is None else seed
+    if seed is not None and seed != saved:
+        raise UsageError(f"--seed {seed}: the training in {out} uses seed {saved}; drop --seed to resume it")
+    return saved
 
 
 def _apply_train_options(model: DevaModel, steps, batch, save_every):
@@ -293,7 +309,7 @@ class _StageRun:
         if saving:
             optim_state = D.full_optimizer_state(model, opt, opt.param_groups[0]["params"], d)
             now = {**self.meta, "evals": self.evals,
-                   "progress": {"stage": self.stage, "phase": key, "step": step,
+                   "progress": {"stage": self.stage, "phase": key, "step": step, "seed": self.seed,
                                 "phases_done": self.progress.get("phases_done", [])}}
             if d.main:
                 write_history(self.out, self.history)
