@@ -2,9 +2,11 @@
 depend on how it is split, a 2-process run equals a 1-process run with doubled accumulation, and a
 killed 2-process run resumes on the same loss curve (also under another process count)."""
 import json
+import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -161,6 +163,34 @@ def test_nproc_rebuilds_the_command_for_torchrun():
     for name in ("stage", "data", "init", "accumulate", "set", "device", "resume", "eval", "eval_every", "eval_arg"):
         assert getattr(child, name) == getattr(args, name), name
     assert child.nproc == 1
+
+
+def _children() -> set[int]:
+    """This process's child processes, running or exited but not yet waited for."""
+    me, kids = str(os.getpid()), set()
+    for p in Path("/proc").iterdir():
+        try:
+            if p.name.isdigit() and (p / "stat").read_text().rsplit(")", 1)[1].split()[1] == me:
+                kids.add(int(p.name))
+        except (OSError, IndexError):
+            continue
+    return kids
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="reads /proc")
+def test_a_failing_training_waits_for_its_background_evaluations(tmp_path):
+    """Step 0's snapshot is being evaluated (a `deva-bench run` that exits 2 at once: no simulator)
+    when step 1's loss is not finite (learning rate 1e30): the error leaves no evaluation process
+    running or unwaited."""
+    from deva_bench.errors import DevaError
+
+    d = write_data(tmp_path / "d", episodes=2)
+    before = _children()
+    with pytest.raises(DevaError, match="not finite"):
+        train_stage(1, d, out=tmp_path / "ck", overrides=["tokenizer.steps=0", "train.lr=1.0e+30"], steps=3, batch=1,
+                    eval_every=1, eval_suite="libero_spatial", eval_args=["--seeds=-1"])
+    assert _children() - before == set()
+    assert "bad --seeds" in (tmp_path / "ck" / "eval" / "step-1" / "run.log").read_text()
 
 
 @pytest.mark.sim

@@ -119,13 +119,19 @@ def _train_stage(stage, data, out, d, *, config, init, overrides, steps, batch, 
                     stop_after=stop_after, eval_every=eval_every, eval_suite=eval_suite, eval_args=eval_args)
     run.load_episodes(stats)
     run.begin(resume)
-    for phase, n_steps in run.phases():
-        if run.done(phase):
-            continue
-        if not run.run_phase(phase, n_steps, resume):
-            return out
-        resume = False
-    return run.finish()
+    try:
+        for phase, n_steps in run.phases():
+            if run.done(phase):
+                continue
+            if not run.run_phase(phase, n_steps, resume):
+                return out
+            resume = False
+        return run.finish()
+    finally:        # stopped or failed too: no evaluation is left running unwatched
+        if run.procs:
+            run.say(f"waiting for {len(run.procs)} background evaluation(s): "
+                    f"{', '.join(rec['run'] for rec, _ in run.procs)}", flush=True)
+        wait_evals(run.procs)
 
 
 def _start_model(stage, data, out, device, *, resume, config, init, overrides, seed):
@@ -273,7 +279,6 @@ class _StageRun:
                              phase, n_steps, sampler, step, opt, sched), desc=key, dist=d)
         except _Stopped as s:
             self.say(f"stopped after step {s.step}: resume with --resume --out {self.out}")
-            wait_evals(self.procs)
             return False
         self._record_phase(phase, n_steps, hist, t_phase)
         return True
