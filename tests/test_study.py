@@ -215,3 +215,13 @@ def test_a_torn_study_json_is_a_one_line_error(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "study.json" in err and "unreadable" in err, err
     assert (out / "study.json").read_text() == '{"name": "sma'     # left as it was
+
+
+def test_a_malformed_run_manifest_in_the_study_is_a_one_line_error(tmp_path, capsys):
+    """The study reads its run folders' manifests through the store's reader (typed, one-line errors)."""
+    out = tmp_path / "out"
+    (out / "demos").mkdir(parents=True)
+    (out / "demos" / "manifest.json").write_text('{"schema": 1, "status": "compl')
+    assert main(["study", str(_write(tmp_path, SMALL)), "--out", str(out), "--resume"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "manifest.json" in err, err

@@ -135,8 +135,9 @@ def _guidance(study: Study, out: Path) -> None:
 
 
 def _complete(run_dir: Path) -> bool:
-    m = run_dir / "manifest.json"
-    return m.is_file() and json.loads(m.read_text(encoding="utf-8")).get("status") == "complete"
+    from deva_bench.store import read_manifest
+
+    return (run_dir / "manifest.json").is_file() and read_manifest(run_dir).status == "complete"
 
 
 def _train_record(out: Path, row) -> tuple[int | None, float | None]:

@@ -52,16 +52,17 @@ def _policy_arg_flags(args: dict) -> list[str]:
 
 def _run_status(run_dir: Path, want: dict, what: str) -> str | None:
     """None (no run yet), "complete" or "partial"; UsageError if the run there was made differently."""
-    path = run_dir / "manifest.json"
-    if not path.is_file():
+    from deva_bench.store import read_manifest
+
+    if not (run_dir / "manifest.json").is_file():
         return None
-    m = json.loads(path.read_text(encoding="utf-8"))
-    cfg = m.get("config") or {}
+    m = read_manifest(run_dir)
+    cfg = m.config or {}
     for k, v in want.items():
         if cfg.get(k) != v:
             raise UsageError(f"{what}: {run_dir} was made with {k}={cfg.get(k)!r}, the study says {v!r}; "
                              "use another --out (or delete that folder)")
-    return "complete" if m.get("status") == "complete" else "partial"
+    return "complete" if m.status == "complete" else "partial"
 
 
 def _selection(study: Study, rollouts: int, seeds) -> dict:
