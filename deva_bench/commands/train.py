@@ -98,7 +98,7 @@ def main(args) -> int:
     if args.nproc > 1:
         if args.device.startswith("cuda") and torch.cuda.device_count() < args.nproc:
             raise UsageError(f"--nproc {args.nproc} --device cuda: this machine has {torch.cuda.device_count()} GPU(s)")
-        from deva_bench.models.deva.train import check_eval
+        from deva_bench.models.deva.train_eval import check_eval
 
         check_eval(args.eval, args.eval_every, args.eval_arg)
         return subprocess.call(torchrun_command(args))
