@@ -57,3 +57,4 @@ def plot_history(history: list[dict], path: Path) -> Path | None:
     fig.savefig(tmp, dpi=90)
     plt.close(fig)
     tmp.replace(path)
+    return path
