@@ -271,3 +271,16 @@ def test_image_size_mismatch_is_exit_2_before_anything_runs(tmp_path):
     assert p.returncode == 2, p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and "policy expects 96x96 images, suite renders 128x128" in p.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_an_interpreter_that_cannot_run_is_a_one_line_error(tmp_path):
+    """DEVA_LEROBOT_PYTHON / python= naming a file that is not executable (or a folder) is refused
+    when the policy is made, before the run, not as an OSError in every episode."""
+    from deva_bench.policy.lerobot.venv import lerobot_python
+
+    text = tmp_path / "python"
+    text.write_text("not an interpreter\n")
+    for bad in (text, tmp_path):
+        with pytest.raises(UsageError, match="not an executable file") as e:
+            lerobot_python(str(bad))
+        assert "scripts/setup_lerobot.sh" in str(e.value)

@@ -25,11 +25,15 @@ def default_python() -> Path:
 
 
 def lerobot_python(python: str | Path | None = None) -> str:
-    """The interpreter to run lerobot with; UsageError naming the set-up script if it is missing."""
+    """The interpreter to run lerobot with; UsageError naming the set-up script if it is missing or
+    cannot be run."""
     path = Path(python).expanduser() if python else default_python()
     if not path.exists():
         raise UsageError(f"LeRobot policies run in their own Python 3.12 venv: {path} does not exist; "
                          f"build it with {SETUP_SCRIPT} (or set ${PYTHON_ENV})")
+    if not path.is_file() or not os.access(path, os.X_OK):
+        raise UsageError(f"LeRobot policies run in their own Python 3.12 venv: {path} is not an executable file; "
+                         f"build the venv with {SETUP_SCRIPT} (or set ${PYTHON_ENV} to its bin/python)")
     return str(path)
 
 
