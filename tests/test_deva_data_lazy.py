@@ -85,7 +85,7 @@ CONFIGS = {   # per-frame strided clips at full target size; contiguous clips, H
 def test_every_sample_the_sampler_draws_equals_the_eager_loaders(tmp_path, name):
     torch = pytest.importorskip("torch")
     torch.set_num_threads(1)
-    from deva_bench.models.deva.train import BatchSampler
+    from deva_bench.models.deva.sampler import BatchSampler
 
     kw = CONFIGS[name]
     d = write_synthetic(tmp_path / "d", len(LENGTHS), LENGTHS, size=32, seed=3)
