@@ -61,10 +61,6 @@ def _switches(row) -> str:
     return " ".join(o for o in row.overrides)
 
 
-def _eval_args(study: Study, ckpt: Path) -> dict:
-    return {**study.eval_policy_args, "checkpoint": str(ckpt)}
-
-
 def run_study(study: Study, out: str | Path, resume: bool = False, lock: str | None = None,
               rows: list[str] | None = None) -> dict:
     """Run every unfinished step (only ``rows``' training and evaluation if given) and write the table."""
@@ -80,28 +76,28 @@ def run_study(study: Study, out: str | Path, resume: bool = False, lock: str | N
         from deva_bench.policy.deva import _import_torch
 
         _import_torch().set_num_threads(study.threads)
-    demos = steps.record_demos(study, out, lock, _log)
+    ctx = steps.Context(study, out, lock, _log)
+    demos = steps.record_demos(ctx)
     for row in study.rows:
         if rows and row.name not in rows:
             continue
         run_dir = out / "runs" / row.name
         if row.kind == "baseline":
-            if steps.missing_path(row.policy_args):
-                _log(f"{row.name}: not available ({steps.missing_path(row.policy_args)})")
+            missing = steps.missing_path(row.policy_args)
+            if missing:
+                _log(f"{row.name}: not available ({missing})")
                 continue
-            steps.evaluate(study, row.policy, row.policy_args, run_dir, study.eval_rollouts, lock, _log,
-                           f"eval {row.name}")
+            steps.evaluate(ctx, row.policy, row.policy_args, run_dir, study.eval_rollouts, f"eval {row.name}")
             continue
         curve = row.name in study.curve_variants
-        ckpt = steps.train_row(study, row, out, demos, _log, curve=curve)
-        steps.evaluate(study, "deva", _eval_args(study, ckpt), run_dir, study.eval_rollouts, lock, _log,
-                       f"eval {row.name}")
+        ckpt = steps.train_row(ctx, row, demos, curve=curve)
+        steps.evaluate(ctx, "deva", steps.eval_args(study, ckpt), run_dir, study.eval_rollouts, f"eval {row.name}")
         if curve:
             for k in study.curve_steps:
-                steps.evaluate(study, "deva", _eval_args(study, steps.curve_checkpoint(out, row.name, k)),
-                               out / "curve" / row.name / f"step_{k}", study.curve_rollouts, lock, _log,
+                steps.evaluate(ctx, "deva", steps.eval_args(study, steps.curve_checkpoint(out, row.name, k)),
+                               out / "curve" / row.name / f"step_{k}", study.curve_rollouts,
                                f"curve {row.name} step {k}")
-        steps.latency(study, ckpt, out / "latency" / f"{row.name}.json", _log)
+        steps.latency(ctx, ckpt, out / "latency" / f"{row.name}.json")
     if study.guidance_figure and (not rows or study.guidance_figure in rows):
         _guidance(study, out)
     table = build_table(study, out)

@@ -13,13 +13,25 @@ import contextlib
 import json
 import shutil
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 from deva_bench.errors import UsageError
 from deva_bench.study.spec import Row, Study, get_variant
 
 CHECKPOINT_FILES = ("model.safetensors", "config.json")
 TRAIN_TIME = "train_time.json"
+
+
+@dataclass(frozen=True)
+class Context:
+    """What every step of one study shares: the study, its folder ``out``, the simulator ``lock``
+    held around each record / evaluation (None: none) and the progress ``log``."""
+    study: Study
+    out: Path
+    lock: str | None = None
+    log: Callable[[str], None] = print
 
 
 def cli(argv: list[str]) -> int:
@@ -75,12 +87,26 @@ def _selection_flags(study: Study, rollouts: int, seeds) -> list[str]:
     return flags + (["--max-steps", str(study.max_steps)] if study.max_steps else [])
 
 
-def record_demos(study: Study, out: Path, lock: str | None, log) -> Path:
-    """The demo set ``out/demos`` recorded by the ``record`` command (guidance targets unless off)."""
-    d = out / "demos"
-    want = {**_selection(study, study.demo_rollouts, study.demo_seeds), "command": "record",
+def _demos_want(study: Study) -> dict:
+    return {**_selection(study, study.demo_rollouts, study.demo_seeds), "command": "record",
             "policy": study.demo_policy, "policy_args": study.demo_policy_args}
-    status = _run_status(d, want, "demos")
+
+
+def _eval_want(study: Study, policy: str, policy_args: dict, rollouts: int) -> dict:
+    return {**_selection(study, rollouts, study.eval_seeds), "command": "run", "policy": policy,
+            "policy_args": policy_args}
+
+
+def eval_args(study: Study, ckpt: Path) -> dict:
+    """The ``deva`` policy arguments that evaluate checkpoint ``ckpt``."""
+    return {**study.eval_policy_args, "checkpoint": str(ckpt)}
+
+
+def record_demos(ctx: Context) -> Path:
+    """The demo set ``out/demos`` recorded by the ``record`` command (guidance targets unless off)."""
+    study, log = ctx.study, ctx.log
+    d = ctx.out / "demos"
+    status = _run_status(d, _demos_want(study), "demos")
     if status == "complete" and (d / "dataset.json").is_file():
         log(f"demos: done ({d})")
         return d
@@ -93,7 +119,7 @@ def record_demos(study: Study, out: Path, lock: str | None, log) -> Path:
     if not study.guidance:
         argv.append("--no-guidance")
     log(f"demos: deva-bench {' '.join(map(str, argv))}")
-    with sim_lock(lock):
+    with sim_lock(ctx.lock):
         cli(argv)
     kept = json.loads((d / "dataset.json").read_text(encoding="utf-8")).get("episodes") or []
     if not kept:
@@ -109,18 +135,18 @@ def _finished(ckpt: Path, stage: int) -> dict | None:
     return meta if stage in (meta.get("stages_done") or []) else None
 
 
-def _check_budget(ckpt: Path, meta: dict, stage: int, steps: int, batch: int, row: Row | None = None,
-                  config: str = "tiny") -> None:
-    """A finished checkpoint is this row's: its budget and its switches (``meta.variant``) match."""
-    if row is not None:
-        from deva_bench.models.deva.config import get_config, override
+def _check_budget(study: Study, row: Row, ckpt: Path, meta: dict, stage: int) -> None:
+    """A finished checkpoint of ``stage`` is this row's: its switches (``meta.variant``) and the
+    study's budget (steps of that stage, batch) match."""
+    from deva_bench.models.deva.config import get_config, override
 
-        want = override(get_config(config), list(row.overrides)).summary()
-        got = meta.get("variant") or {}
-        diff = [k for k in want if k in got and got[k] != want[k]]
-        if diff:
-            raise UsageError(f"{ckpt}: trained with {', '.join(f'{k}={got[k]}' for k in diff)}, row {row.name!r} "
-                             f"says {', '.join(f'{k}={want[k]}' for k in diff)}; use another --out (or delete it)")
+    want = override(get_config(study.config), list(row.overrides)).summary()
+    got = meta.get("variant") or {}
+    diff = [k for k in want if k in got and got[k] != want[k]]
+    if diff:
+        raise UsageError(f"{ckpt}: trained with {', '.join(f'{k}={got[k]}' for k in diff)}, row {row.name!r} "
+                         f"says {', '.join(f'{k}={want[k]}' for k in diff)}; use another --out (or delete it)")
+    steps, batch = (study.stage1_steps if stage == 1 else study.stage2_steps), study.batch
     rec = meta.get(f"stage{stage}") or {}
     if rec.get("steps") != steps or rec.get("batch") != batch:
         raise UsageError(f"{ckpt}: trained with {rec.get('steps')} steps x batch {rec.get('batch')}, the study says "
@@ -144,12 +170,13 @@ def curve_checkpoint(out: Path, row: str, step: int) -> Path:
     return out / "work" / row / "curve" / f"step_{step}"
 
 
-def train_row(study: Study, row: Row, out: Path, demos: Path, log, curve: bool = False) -> Path:
+def train_row(ctx: Context, row: Row, demos: Path, curve: bool = False) -> Path:
     """Train a variant row (stage 1 unless action_only, then stage 2) with the study's budget; with
     ``curve``, stage 2 stops at each curve step and its weights are copied aside. Returns the
     stage-2 checkpoint."""
     from deva_bench.models.deva.train import train_stage
 
+    study, out, log = ctx.study, ctx.out, ctx.log
     work = out / "work" / row.name
     work.mkdir(parents=True, exist_ok=True)
     common = dict(batch=study.batch, seed=study.seed, save_every=study.save_every, log_every=50)
@@ -167,7 +194,7 @@ def train_row(study: Study, row: Row, out: Path, demos: Path, log, curve: bool =
             meta = _finished(s1, 1)
         else:
             log(f"train {row.name} stage 1: done ({s1})")
-        _check_budget(s1, meta, 1, study.stage1_steps, study.batch, row, study.config)
+        _check_budget(study, row, s1, meta, 1)
         init = s1
     s2 = work / "stage2"
     meta = _finished(s2, 2)
@@ -199,7 +226,7 @@ def train_row(study: Study, row: Row, out: Path, demos: Path, log, curve: bool =
         train_stage(2, demos, out=s2, steps=study.stage2_steps, resume=resume, **({} if resume else fresh), **common)
         _add_time(work, "stage2", time.perf_counter() - t0)
         meta = _finished(s2, 2)
-    _check_budget(s2, meta, 2, study.stage2_steps, study.batch, row, study.config)
+    _check_budget(study, row, s2, meta, 2)
     return s2
 
 
@@ -212,13 +239,11 @@ def missing_path(args: dict) -> str | None:
     return None
 
 
-def evaluate(study: Study, policy: str, policy_args: dict, run_dir: Path, rollouts: int, lock: str | None, log,
-             what: str) -> Path:
+def evaluate(ctx: Context, policy: str, policy_args: dict, run_dir: Path, rollouts: int, what: str) -> Path:
     """One evaluation through the ``run`` command on the held-out seeds into ``run_dir`` (resumed if
-    it was interrupted, skipped if complete)."""
-    want = {**_selection(study, rollouts, study.eval_seeds), "command": "run", "policy": policy,
-            "policy_args": policy_args}
-    status = _run_status(run_dir, want, what)
+    it was interrupted, skipped if complete); ``what`` names it in the log and in errors."""
+    study, log = ctx.study, ctx.log
+    status = _run_status(run_dir, _eval_want(study, policy, policy_args, rollouts), what)
     if status == "complete":
         log(f"{what}: done ({run_dir})")
         return run_dir
@@ -229,13 +254,14 @@ def evaluate(study: Study, policy: str, policy_args: dict, run_dir: Path, rollou
                 *_selection_flags(study, rollouts, study.eval_seeds), "--out", run_dir, "--no-progress", "--no-report"]
     log(f"{what}: deva-bench {' '.join(map(str, argv))}")
     run_dir.parent.mkdir(parents=True, exist_ok=True)
-    with sim_lock(lock):
+    with sim_lock(ctx.lock):
         cli(argv)
     return run_dir
 
 
-def latency(study: Study, ckpt: Path, dest: Path, log) -> dict:
+def latency(ctx: Context, ckpt: Path, dest: Path) -> dict:
     """Seconds per action chunk of ``ckpt`` (``bench --mode deva``'s code: 1 observation, median of n)."""
+    study = ctx.study
     if dest.is_file():
         return json.loads(dest.read_text(encoding="utf-8"))
     from deva_bench.bench.deva import bench_deva
@@ -245,5 +271,5 @@ def latency(study: Study, ckpt: Path, dest: Path, log) -> dict:
     res["checkpoint"] = str(ckpt)
     dest.parent.mkdir(parents=True, exist_ok=True)
     dest.write_text(json.dumps(res, indent=1) + "\n", encoding="utf-8")
-    log(f"latency {dest.stem}: median {res['median_s']:.3f} s per chunk")
+    ctx.log(f"latency {dest.stem}: median {res['median_s']:.3f} s per chunk")
     return res
