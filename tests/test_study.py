@@ -225,3 +225,21 @@ def test_a_malformed_run_manifest_in_the_study_is_a_one_line_error(tmp_path, cap
     assert main(["study", str(_write(tmp_path, SMALL)), "--out", str(out), "--resume"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "manifest.json" in err, err
+
+
+def test_adopting_a_folder_made_otherwise_writes_nothing(tmp_path, capsys):
+    """--resume into a folder without study.json adopts its finished steps only if they were made
+    with this study's settings; a step made otherwise is a one-line error and no study.json is written
+    (else the corrected study would then be refused as 'differs')."""
+    from deva_bench.store import write_manifest
+
+    out = tmp_path / "out"
+    for sub, cfg in (("demos", {"command": "record", "seeds": [7]}),
+                     ("runs/action_only", {"command": "run", "policy": "deva", "seeds": [5]})):
+        (out / sub).mkdir(parents=True)
+        write_manifest(out / sub, {"status": "complete", "config": cfg})
+        assert main(["study", str(_write(tmp_path, SMALL)), "--out", str(out), "--resume"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and f"{out / sub} was made with" in err, err
+        assert not (out / "study.json").exists()
+        (out / sub / "manifest.json").unlink()

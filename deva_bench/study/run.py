@@ -26,7 +26,8 @@ def _log(msg: str) -> None:
 
 
 def prepare_out(study: Study, out: Path, resume: bool) -> None:
-    """Check ``out`` may take this study (new, or ``resume`` of the same study), then write study.json."""
+    """Check ``out`` may take this study (new, or ``resume`` of the same study, every finished step
+    there made with its settings), then write study.json."""
     stored = out / STUDY_FILE
     if stored.is_file():
         if not resume:
@@ -48,6 +49,7 @@ def prepare_out(study: Study, out: Path, resume: bool) -> None:
             raise UsageError(f"--resume: the study in {out} differs in {', '.join(changed)}; use another --out")
     elif out.is_dir() and any(out.iterdir()) and not resume:
         raise UsageError(f"--out {out} is not empty: pass --resume to adopt the finished steps there, or choose another")
+    steps.check_existing(study, out)
     out.mkdir(parents=True, exist_ok=True)
     tmp = stored.with_name(STUDY_FILE + ".tmp")      # a kill never leaves a torn study.json
     tmp.write_text(json.dumps(study.to_json(), indent=1) + "\n", encoding="utf-8")

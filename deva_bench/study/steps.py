@@ -102,6 +102,29 @@ def eval_args(study: Study, ckpt: Path) -> dict:
     return {**study.eval_policy_args, "checkpoint": str(ckpt)}
 
 
+def check_existing(study: Study, out: Path) -> None:
+    """Every step already in ``out`` (the demos record, evaluation runs, finished checkpoints) was
+    made with this study's settings; UsageError naming the first that was not. Called before
+    anything is written, so adopting a folder made otherwise leaves it as it was."""
+    _run_status(out / "demos", _demos_want(study), "demos")
+    for row in study.rows:
+        if row.kind == "baseline":
+            _run_status(out / "runs" / row.name, _eval_want(study, row.policy, row.policy_args, study.eval_rollouts),
+                        f"eval {row.name}")
+            continue
+        work = out / "work" / row.name
+        for stage in (1, 2):
+            meta = _finished(work / f"stage{stage}", stage)
+            if meta is not None:
+                _check_budget(study, row, work / f"stage{stage}", meta, stage)
+        _run_status(out / "runs" / row.name, _eval_want(study, "deva", eval_args(study, work / "stage2"),
+                                                        study.eval_rollouts), f"eval {row.name}")
+        for k in study.curve_steps if row.name in study.curve_variants else ():
+            _run_status(out / "curve" / row.name / f"step_{k}",
+                        _eval_want(study, "deva", eval_args(study, curve_checkpoint(out, row.name, k)),
+                                   study.curve_rollouts), f"curve {row.name} step {k}")
+
+
 def record_demos(ctx: Context) -> Path:
     """The demo set ``out/demos`` recorded by the ``record`` command (guidance targets unless off)."""
     study, log = ctx.study, ctx.log
