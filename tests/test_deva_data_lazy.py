@@ -191,3 +191,18 @@ def test_files_line_up_with_episodes_when_an_episode_is_empty(tmp_path):
     assert len(ds.files) == len(ds.episodes) == 2
     for e, f in enumerate(ds.files):
         assert len(ds.episodes[e]["actions"]) == len(npz.read_episode(f)["actions"])
+
+
+def test_bench_dataset_memory_runs_both_modes_on_the_same_samples(tmp_path, capsys):
+    from deva_bench.cli import main as cli
+
+    args = ["bench", "--mode", "dataset-memory", "--arg", "episodes=5", "--arg", "steps=8", "--arg", "size=32",
+            "--arg", "frame=32x64", "--arg", "target=8x16", "--arg", "draws=30", "--arg", "cache_mb=0.01"]
+    assert cli(args + ["--json", str(tmp_path / "r.json")]) == 0
+    r = json.loads((tmp_path / "r.json").read_text())
+    assert r["same_samples"] and r["eager"]["digest"] == r["lazy"]["digest"]
+    assert r["eager"]["cached_episodes"] == r["eager"]["episodes"] == 5 and r["lazy"]["cached_episodes"] == 1
+    assert r["ratio_eager_over_lazy"] == round(r["peak_rss_mb"]["eager"] / r["peak_rss_mb"]["lazy"], 2)
+    capsys.readouterr()
+    assert cli(["bench", "--mode", "dataset-memory", "--arg", "frame=64"]) == 2
+    assert "is not HxW" in capsys.readouterr().err

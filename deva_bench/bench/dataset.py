@@ -133,6 +133,9 @@ def bench_dataset_memory(episodes: int = 200, steps: int = 50, size: int = 64, f
         return [h, w]
 
     lazy_mb = DEFAULT_CACHE_MB if cache_mb is None else float(cache_mb)
+    shapes = {"frame": hw(frame), "target": hw(target or frame)}      # checked before anything is written
+    if data is not None and not any(Path(data).glob("*.npz")):
+        raise UsageError(f"bench dataset-memory: data={data} holds no *.npz episodes")
     tmp = None
     if data is None:
         tmp = tempfile.TemporaryDirectory(prefix="deva-bench-dataset-")
@@ -143,8 +146,7 @@ def bench_dataset_memory(episodes: int = 200, steps: int = 50, size: int = 64, f
     else:
         written = None
     disk = sum(f.stat().st_size for f in Path(data).glob("*.npz"))
-    args = {"data": str(data), "draws": int(draws), "seed": int(seed), "frame": hw(frame),
-            "target": hw(target or frame)}
+    args = {"data": str(data), "draws": int(draws), "seed": int(seed), **shapes}
     runs: dict[str, list] = {"eager": [], "lazy": []}
     try:
         for r in range(int(n)):
