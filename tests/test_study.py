@@ -243,3 +243,43 @@ def test_adopting_a_folder_made_otherwise_writes_nothing(tmp_path, capsys):
         assert len(err.splitlines()) == 1 and f"{out / sub} was made with" in err, err
         assert not (out / "study.json").exists()
         (out / sub / "manifest.json").unlink()
+
+
+def test_an_evaluation_of_other_weights_is_not_reused(tmp_path):
+    """A complete evaluation run of a variant is reused on --resume only while its checkpoint holds
+    the weights it evaluated: a checkpoint retrained since (deleted, as the budget errors suggest)
+    with other weights moves the run aside and evaluates again (here the retrained "checkpoint" is
+    not loadable, so that evaluation is refused before anything runs)."""
+    from deva_bench.errors import UsageError
+    from deva_bench.store import write_manifest
+    from deva_bench.study import steps
+    from deva_bench.study.spec import parse_study
+
+    study = parse_study(SMALL)
+    out = tmp_path / "out"
+    ckpt = out / "work" / "action_only" / "stage2"
+    ckpt.mkdir(parents=True)
+    (ckpt / "model.safetensors").write_bytes(b"weights the run evaluated")
+    (ckpt / "config.json").write_text("{}")
+    run_dir = out / "runs" / "action_only"
+    logs = []
+    ctx = steps.Context(study, out, None, logs.append)
+    args = steps.eval_args(study, ckpt)
+    want = {**steps._eval_want(study, "deva", args, study.eval_rollouts)}
+    run_dir.mkdir(parents=True)
+    write_manifest(run_dir, {"status": "complete", "config": want})
+    steps.record_weights(out, run_dir, ckpt)          # what the finished evaluation evaluated
+    assert steps.evaluate(ctx, "deva", args, run_dir, study.eval_rollouts, "eval action_only") == run_dir
+    assert logs[-1].startswith("eval action_only: done")
+    (ckpt / "model.safetensors").write_bytes(b"retrained: other weights")
+    with pytest.raises(UsageError):
+        steps.evaluate(ctx, "deva", args, run_dir, study.eval_rollouts, "eval action_only")
+    aside = [p for p in run_dir.parent.iterdir() if p.name.startswith("action_only.stale-")]
+    assert len(aside) == 1 and (aside[0] / "manifest.json").is_file() and not run_dir.exists()
+    assert any("other weights" in m for m in logs), logs
+    # the latency of other weights is measured again (the "checkpoint" is not loadable: refused)
+    dest = out / "latency" / "action_only.json"
+    dest.parent.mkdir()
+    dest.write_text(json.dumps({"median_s": 0.1, "weights": "0123456789abcdef"}))
+    with pytest.raises(UsageError, match="config.json"):
+        steps.latency(ctx, ckpt, dest)

@@ -3,7 +3,8 @@
 Layout of ``OUT``: ``study.json`` (the validated study), ``demos/`` (the record run: npz episodes),
 ``work/<row>/`` (checkpoints: not for committing), ``runs/<row>/`` (held-out eval run folders),
 ``curve/<row>/step_<k>/`` (intermediate-checkpoint runs), ``latency/<row>.json``,
-``table.md``, ``table.json``, ``curve.png``.
+``weights.json`` (which weights each evaluation run evaluated), ``table.md``, ``table.json``,
+``curve.png``.
 """
 from __future__ import annotations
 

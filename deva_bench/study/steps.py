@@ -10,7 +10,9 @@ settings differ from the study's is a one-line error, never silently reused.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
+import os
 import shutil
 import time
 from dataclasses import dataclass
@@ -22,6 +24,7 @@ from deva_bench.study.spec import Row, Study, get_variant
 
 CHECKPOINT_FILES = ("model.safetensors", "config.json")
 TRAIN_TIME = "train_time.json"
+WEIGHTS = "weights.json"        # out/weights.json: run folder (relative to out) -> digest of the weights it evaluated
 
 
 @dataclass(frozen=True)
@@ -262,11 +265,63 @@ def missing_path(args: dict) -> str | None:
     return None
 
 
+def _weights_digest(folder: Path) -> str | None:
+    """sha256 (16 hex) of ``folder/model.safetensors``; None if there is none."""
+    f = Path(folder) / "model.safetensors"
+    if not f.is_file():
+        return None
+    h = hashlib.sha256()
+    with open(f, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
+def _weights_folder(policy_args: dict) -> Path | None:
+    """The checkpoint folder a policy's arguments name (``checkpoint`` or ``path``), if any."""
+    v = policy_args.get("checkpoint") or policy_args.get("path")
+    return Path(v).expanduser() if isinstance(v, str) and v else None
+
+
+def _recorded_weights(out: Path) -> dict:
+    path = out / WEIGHTS
+    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
+
+
+def record_weights(out: Path, run_dir: Path, folder: Path) -> None:
+    """Note in ``out/weights.json`` which weights (the digest of ``folder``'s) ``run_dir`` evaluates."""
+    digest = _weights_digest(folder)
+    if digest is None:
+        return
+    rec = {**_recorded_weights(out), str(Path(run_dir).relative_to(out)): digest}
+    tmp = out / (WEIGHTS + ".tmp")
+    tmp.write_text(json.dumps(rec, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    os.replace(tmp, out / WEIGHTS)
+
+
+def _stale(ctx: Context, run_dir: Path, folder: Path | None) -> bool:
+    """True when ``run_dir`` evaluated other weights than ``folder`` holds now (retrained since)."""
+    if folder is None:
+        return False
+    was = _recorded_weights(ctx.out).get(str(run_dir.relative_to(ctx.out)))
+    return was is not None and was != _weights_digest(folder)
+
+
 def evaluate(ctx: Context, policy: str, policy_args: dict, run_dir: Path, rollouts: int, what: str) -> Path:
     """One evaluation through the ``run`` command on the held-out seeds into ``run_dir`` (resumed if
-    it was interrupted, skipped if complete); ``what`` names it in the log and in errors."""
+    it was interrupted, skipped if complete, moved aside and redone if the checkpoint it evaluated
+    holds other weights now); ``what`` names it in the log and in errors."""
     study, log = ctx.study, ctx.log
     status = _run_status(run_dir, _eval_want(study, policy, policy_args, rollouts), what)
+    folder = _weights_folder(policy_args)
+    if status is not None and _stale(ctx, run_dir, folder):
+        aside = run_dir.with_name(f"{run_dir.name}.stale-{int(time.time())}")
+        run_dir.rename(aside)
+        log(f"{what}: {run_dir} evaluated other weights than {folder} holds now (retrained): moved to {aside}")
+        status = None
+    if folder is not None:
+        run_dir.parent.mkdir(parents=True, exist_ok=True)
+        record_weights(ctx.out, run_dir, folder)
     if status == "complete":
         log(f"{what}: done ({run_dir})")
         return run_dir
@@ -283,15 +338,19 @@ def evaluate(ctx: Context, policy: str, policy_args: dict, run_dir: Path, rollou
 
 
 def latency(ctx: Context, ckpt: Path, dest: Path) -> dict:
-    """Seconds per action chunk of ``ckpt`` (``bench --mode deva``'s code: 1 observation, median of n)."""
+    """Seconds per action chunk of ``ckpt`` (``bench --mode deva``'s code: 1 observation, median of n);
+    a measurement of other weights than ``ckpt`` holds now is measured again."""
     study = ctx.study
+    digest = _weights_digest(ckpt)
     if dest.is_file():
-        return json.loads(dest.read_text(encoding="utf-8"))
+        res = json.loads(dest.read_text(encoding="utf-8"))
+        if res.get("weights") in (None, digest):
+            return res
     from deva_bench.bench.deva import bench_deva
 
     steps = study.eval_policy_args.get("steps")
     res = bench_deva(n=study.latency_n, threads=study.threads, steps=steps, checkpoint=str(ckpt))
-    res["checkpoint"] = str(ckpt)
+    res["checkpoint"], res["weights"] = str(ckpt), digest
     dest.parent.mkdir(parents=True, exist_ok=True)
     dest.write_text(json.dumps(res, indent=1) + "\n", encoding="utf-8")
     ctx.log(f"latency {dest.stem}: median {res['median_s']:.3f} s per chunk")
