@@ -101,8 +101,8 @@ def test_every_sample_the_sampler_draws_equals_the_eager_loaders(tmp_path, name)
     assert ds.index == index and json.loads(json.dumps(ds.stats())) == json.loads(json.dumps(stats))
     assert len(ds.episodes) == len(LENGTHS) - 1 and ds.has_affordance and ds.has_depth
     drawn = []
-    real = ds.sample
-    ds.sample = lambda i: drawn.append((i, real(i))) or drawn[-1][1]
+    real = ds.samples
+    ds.samples = lambda idx: drawn.extend(zip(idx, real(idx))) or [s for _, s in drawn[-len(idx):]]
     train, _ = ds.split(0.2, seed=0)
     sampler = BatchSampler(ds, train, batch=3, seed=7, accumulate=2)
     for step in range(25):
@@ -123,6 +123,12 @@ def test_unbounded_cache_keeps_every_episode_and_the_bound_keeps_one(tmp_path):
         assert_same(small.sample(i), vars(every.sample(i)), i)
     assert len(every.cache.items) == 5 and every.cache.misses == 5
     assert len(small.cache.items) == 1 and small.cache.misses == 5     # in index order: one read per episode
+    # a batch reads its missing episodes in threads: the same samples, the batch's episodes held while cut
+    threaded = EpisodeDataset(d, CAMS, "libero", (32, 64), 2, 4, 8, cache_mb=0, read_threads=4)
+    batch = [39, 0, 17, 8, 9, 25, 38]
+    for i, s in zip(batch, threaded.samples(batch)):
+        assert_same(s, vars(every.sample(i)), i)
+    assert threaded.cache.misses == 5 and len(threaded.cache.items) == 1
 
 
 def _corrupt_member(path, member):

@@ -5,7 +5,8 @@ per episode through :func:`deva_bench.datasets.npz.save_arrays`, float16 afforda
 depth maps with NaN, ``dataset.json``) is written once (or ``data=DIR`` is read); then each mode
 runs in a fresh child process (peak RSS is a per-process high-water mark): build
 :class:`~deva_bench.models.deva.data.EpisodeDataset` and draw ``draws`` samples as the training
-sampler does (uniform indices from one seeded RNG). ``eager``: ``cache_mb=None``, every episode
+sampler does (uniform indices from one seeded RNG, cut in batches of ``batch`` by
+``EpisodeDataset.samples``, whose cache misses are read by ``threads`` threads). ``eager``: ``cache_mb=None``, every episode
 stays in memory once read (what loading everything up front holds); ``lazy``: the default bounded
 cache. Reported per mode: RSS before the dataset, peak RSS, build and draw times, cache hits /
 misses, and a digest of every drawn sample (equal digests: the same samples).
@@ -82,8 +83,9 @@ def _digest(h, s) -> None:
 
 
 def loading_pass(data: str, cache_mb: float | None, draws: int, seed: int, frame: list[int],
-                 target: list[int]) -> dict[str, Any]:
-    """One mode's measurement in this process: build the dataset, draw ``draws`` samples."""
+                 target: list[int], batch: int = 8, threads: int | None = None) -> dict[str, Any]:
+    """One mode's measurement in this process: build the dataset, draw ``draws`` samples in
+    batches of ``batch`` (:meth:`EpisodeDataset.samples`, as the training sampler cuts them)."""
     import numpy as np
 
     from deva_bench.models.deva.data import EpisodeDataset
@@ -91,15 +93,17 @@ def loading_pass(data: str, cache_mb: float | None, draws: int, seed: int, frame
     base = _rss_mb()
     t0 = time.perf_counter()
     ds = EpisodeDataset(Path(data), CAMERAS, "libero", tuple(frame), future_frames=2, stride=4, chunk=8,
-                        target_size=tuple(target), cache_mb=cache_mb)
+                        target_size=tuple(target), cache_mb=cache_mb, read_threads=threads)
     built = time.perf_counter() - t0
     rss_built = _rss_mb()
     rng, h = np.random.default_rng(seed), hashlib.sha256()
     t0 = time.perf_counter()
-    for i in rng.integers(len(ds), size=draws):
-        _digest(h, ds.sample(int(i)))
+    idx = [int(i) for i in rng.integers(len(ds), size=draws)]
+    for j in range(0, draws, batch):
+        for s in ds.samples(idx[j:j + batch]):
+            _digest(h, s)
     drawn = time.perf_counter() - t0
-    return {"cache_mb": cache_mb, "episodes": len(ds.episodes), "samples": len(ds),
+    return {"cache_mb": cache_mb, "read_threads": ds.read_threads, "episodes": len(ds.episodes), "samples": len(ds),
             "rss_before_mb": round(base, 1), "rss_after_build_mb": round(rss_built, 1),
             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
             "rss_end_mb": round(_rss_mb(), 1), "build_s": round(built, 2), "draw_s": round(drawn, 2),
@@ -119,7 +123,8 @@ def _child(args: dict) -> dict[str, Any]:
 
 def bench_dataset_memory(episodes: int = 200, steps: int = 50, size: int = 64, frame: str = "64x128",
                          target: str | None = None, draws: int = 2000, cache_mb: float | None = None,
-                         data: str | None = None, seed: int = 0, n: int = 1) -> dict[str, Any]:
+                         data: str | None = None, seed: int = 0, n: int = 1, batch: int = 8,
+                         threads: int | None = None) -> dict[str, Any]:
     """Peak RSS of a data loading pass, eager (unbounded cache) vs lazy (``cache_mb``, default the
     dataset's), each in its own process, ``n`` times in alternating order; plus the ratio."""
     from deva_bench.errors import UsageError
@@ -146,7 +151,8 @@ def bench_dataset_memory(episodes: int = 200, steps: int = 50, size: int = 64, f
     else:
         written = None
     disk = sum(f.stat().st_size for f in Path(data).glob("*.npz"))
-    args = {"data": str(data), "draws": int(draws), "seed": int(seed), **shapes}
+    args = {"data": str(data), "draws": int(draws), "seed": int(seed), "batch": int(batch),
+            "threads": None if threads is None else int(threads), **shapes}
     runs: dict[str, list] = {"eager": [], "lazy": []}
     try:
         for r in range(int(n)):

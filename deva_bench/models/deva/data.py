@@ -29,13 +29,17 @@ Episodes are read lazily: the constructor checks every file up front (one member
 lengths, relative depth, that the frames and targets tile), keeping only actions, states and
 instructions; a sample reads its episode from disk and tiles it, through a per-process LRU cache
 of tiled episodes bounded by ``cache_mb`` (``None``: every episode stays once read, the memory an
-eager loader needs). Resident memory per process is bounded by the cache, not by the dataset.
+eager loader needs); :meth:`EpisodeDataset.samples` (the training sampler's batches) reads a
+batch's missing episodes in ``read_threads`` threads. Resident memory per process is bounded by
+the cache (plus one batch's episodes), not by the dataset.
 """
 from __future__ import annotations
 
+import os
 import zipfile
 import zlib
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -145,7 +149,9 @@ class _TiledCache:
             self.items.move_to_end(e)
             return self.items[e]
         self.misses += 1
-        ep = load(e)
+        return self.put(e, load(e))
+
+    def put(self, e: int, ep: dict) -> dict:
         size = sum(v.nbytes for v in ep.values() if isinstance(v, np.ndarray))
         while self.items and self.limit is not None and self.bytes + size > self.limit:
             _, old = self.items.popitem(last=False)
@@ -180,7 +186,8 @@ class EpisodeDataset:
     def __init__(self, directory: Path, cameras: tuple[str, ...], layout: str, size: tuple[int, int],
                  future_frames: int, stride: int, chunk: int, norm: str = "minmax",
                  delta_dims: list[int] | tuple[int, ...] = (), target_size: tuple[int, int] | None = None,
-                 contiguous: bool = False, cache_mb: float | None = DEFAULT_CACHE_MB):
+                 contiguous: bool = False, cache_mb: float | None = DEFAULT_CACHE_MB,
+                 read_threads: int | None = None):
         files = sorted(f for f in Path(directory).glob("*.npz") if not f.name.endswith(".tmp.npz"))
         if not files:
             raise UsageError(f"no episodes (*.npz) in {directory}; see docs/deva.md for the format")
@@ -202,6 +209,7 @@ class EpisodeDataset:
         self.has_affordance = all(all(f"affordance_{c}" in k for c in self.cameras) for k in keys)
         self.has_depth = all(all(f"depth_{c}" in k for c in self.cameras) for k in keys)
         self.cache = _TiledCache(None if cache_mb is None else int(cache_mb * 2 ** 20))
+        self.read_threads = max(1, read_threads or min(8, os.cpu_count() or 1))
         self.episodes = _Episodes(self)
         self.action_norm = Normalizer.fit(np.concatenate([self._chunk_rows(ep) for ep in self._files]), mode=norm)
         self.state_norm = Normalizer.fit(np.concatenate([ep.state for ep in self._files]), mode=norm, symmetric=())
@@ -287,9 +295,25 @@ class EpisodeDataset:
         """What inference needs to undo the normalisation (stored in the checkpoint)."""
         return {"action_norm": self.action_norm.to_dict(), "state_norm": self.state_norm.to_dict()}
 
+    def samples(self, indices: list[int]) -> list[Sample]:
+        """``[sample(i) for i in indices]``, the episodes not in the cache read in parallel threads
+        (zlib and numpy release the GIL); a batch's episodes are held while it is cut."""
+        need = sorted({self.index[i][0] for i in indices} - set(self.cache.items))
+        loaded: dict[int, dict] = {}
+        if len(need) > 1 and self.read_threads > 1:
+            with ThreadPoolExecutor(min(self.read_threads, len(need))) as pool:
+                loaded = dict(zip(need, pool.map(self._tiled, need)))
+            self.cache.misses += len(loaded)
+            for e, ep in loaded.items():
+                self.cache.put(e, ep)
+        return [self._cut(i, loaded.get(self.index[i][0]) or self.episodes[self.index[i][0]]) for i in indices]
+
     def sample(self, i: int) -> Sample:
-        e, t = self.index[i]
-        ep = self.episodes[e]
+        """Sample ``i``: (episode, t) = ``index[i]``, its episode through the cache."""
+        return self._cut(i, self.episodes[self.index[i][0]])
+
+    def _cut(self, i: int, ep: dict) -> Sample:
+        t = self.index[i][1]
         n = len(ep["actions"])
         times = [min(t + k * self.stride, n - 1) for k in range(self.future + 1)]      # latent stride
         clip = [min(t + k, n - 1) for k in range(self.future * self.stride + 1)] if self.contiguous else times

@@ -45,7 +45,7 @@ class BatchSampler:
         """This process's micro-batches of ``step``: (global micro-batch index, Batch)."""
         idx = self.rng.integers(len(self.indices), size=self.global_batch)
         mine = range(self.rank * self.accumulate, (self.rank + 1) * self.accumulate)
-        return [(j, collate([self.ds.sample(self.indices[int(i)]) for i in idx[j * self.batch:(j + 1) * self.batch]],
+        return [(j, collate(self.ds.samples([self.indices[int(i)] for i in idx[j * self.batch:(j + 1) * self.batch]]),
                             self.device)) for j in mine]
 
 
