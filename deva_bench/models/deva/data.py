@@ -298,15 +298,17 @@ class EpisodeDataset:
     def samples(self, indices: list[int]) -> list[Sample]:
         """``[sample(i) for i in indices]``, the episodes not in the cache read in parallel threads
         (zlib and numpy release the GIL); a batch's episodes are held while it is cut."""
-        need = sorted({self.index[i][0] for i in indices} - set(self.cache.items))
-        loaded: dict[int, dict] = {}
+        distinct = list(dict.fromkeys(self.index[i][0] for i in indices))
+        need = [e for e in distinct if e not in self.cache.items]
+        eps = {e: self.episodes[e] for e in distinct if e not in need}      # cache hits, held for this batch
         if len(need) > 1 and self.read_threads > 1:
             with ThreadPoolExecutor(min(self.read_threads, len(need))) as pool:
-                loaded = dict(zip(need, pool.map(self._tiled, need)))
-            self.cache.misses += len(loaded)
-            for e, ep in loaded.items():
-                self.cache.put(e, ep)
-        return [self._cut(i, loaded.get(self.index[i][0]) or self.episodes[self.index[i][0]]) for i in indices]
+                read = list(pool.map(self._tiled, need))
+            self.cache.misses += len(need)
+            eps.update((e, self.cache.put(e, ep)) for e, ep in zip(need, read))
+        else:
+            eps.update((e, self.episodes[e]) for e in need)
+        return [self._cut(i, eps[self.index[i][0]]) for i in indices]
 
     def sample(self, i: int) -> Sample:
         """Sample ``i``: (episode, t) = ``index[i]``, its episode through the cache."""
