@@ -179,6 +179,14 @@ def test_bad_depth_or_untileable_images_in_any_file_fail_at_construction(tmp_pat
         EpisodeDataset(d, CAMS, "libero", (32, 64), 2, 4, 8)
 
 
+def test_a_member_that_is_not_an_array_is_a_one_line_error(tmp_path):
+    d = write_synthetic(tmp_path / "d", 2, 6, size=32)
+    with zipfile.ZipFile(sorted(d.glob("*.npz"))[0], "a") as z:
+        z.writestr("notes.txt", "not an array")
+    with pytest.raises(UsageError, match=r"not a readable npz episode \(member 'notes.txt' is not an npy array\)"):
+        EpisodeDataset(d, CAMS, "libero", (32, 64), 2, 4, 8)
+
+
 def test_a_file_changed_after_the_check_is_an_error_not_other_data(tmp_path):
     d = write_synthetic(tmp_path / "d", 2, 10, size=32)
     ds = EpisodeDataset(d, CAMS, "libero", (32, 64), 2, 4, 8, cache_mb=0)

@@ -89,9 +89,11 @@ def _check(path: Path, shapes: dict[str, tuple], cameras: tuple[str, ...], membe
 def _member_shapes(z) -> dict[str, tuple]:
     """Every member's shape from its npy header (no data decompressed beyond the header)."""
     out = {}
+    names = set(z.zip.namelist())
     for k in z.files:
-        name = k + ".npy" if k + ".npy" in z.zip.namelist() else k
-        with z.zip.open(name) as f:
+        if k + ".npy" not in names:
+            raise ValueError(f"member {k!r} is not an npy array")
+        with z.zip.open(k + ".npy") as f:
             version = np.lib.format.read_magic(f)
             if version == (1, 0):
                 out[k] = np.lib.format.read_array_header_1_0(f)[0]
