@@ -29,10 +29,6 @@ class LiberoScene(MujocoScene):
     def forward(self) -> None:
         self.sim.forward()
 
-    def refresh(self) -> dict:
-        """Re-render and re-read the observation from the current state."""
-        return self.env.refresh_observation()
-
     def settle(self, n: int) -> None:
         """``n`` steps of the suite's settle action (not counted in the step cap)."""
         a = np.asarray(self.protocol.settle_action, dtype=np.float64)

@@ -41,9 +41,6 @@ class MetaWorldScene(MujocoScene):
         self.data: mujoco.MjData = self.mw.data
         self._episode_penetrations: set | None = None
 
-    def refresh(self) -> dict:
-        return self.env.refresh_observation()
-
     # -- cameras -------------------------------------------------------------------------------
     def camera_ids(self, scope: str = "third_person") -> list[tuple[str, int]]:
         """The env's observation cameras; cameras on the hand (gripperPOV, behindGripper) only with

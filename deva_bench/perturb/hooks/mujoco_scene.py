@@ -2,7 +2,7 @@
 the pristine copy of the visual model fields for simulators that keep their model across resets.
 
 A simulator hook (``deva_bench/perturb/hooks/<simulator>.py``) subclasses :class:`MujocoScene` and
-sets ``model``/``data`` plus what is specific to its env (refresh, settling, joints, objects).
+sets ``model``/``data`` plus what is specific to its env (settling, joints, objects).
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ class Contact:
 
 class MujocoScene:
     """Generic MuJoCo access for the axes; subclasses set ``self.env``, ``self.protocol``,
-    ``self.model``, ``self.data`` and implement ``refresh`` (and the rest they support)."""
+    ``self.model``, ``self.data`` and implement the rest they support."""
 
     PERSISTENT_MODEL = False  # True: the model survives resets, so visual changes are undone before each
     TASK_LAYOUT = False       # True: layout moves through the task's own reset (see ``place_layout``)
@@ -48,7 +48,9 @@ class MujocoScene:
         mujoco.mj_camlight(self.model, self.data)
 
     def refresh(self) -> dict:
-        raise NotImplementedError
+        """Re-render and re-read the observation from the current state (the env's own
+        ``refresh_observation``)."""
+        return self.env.refresh_observation()
 
     def settle_robot(self) -> None:
         """After robot_init set the arm joints: whatever the simulator needs so the robot starts

@@ -26,9 +26,6 @@ class YamScene(LiberoScene):
         self.model: mujoco.MjModel = self.sim.model._model
         self.data: mujoco.MjData = self.sim.data._data
 
-    def refresh(self) -> dict:
-        return self.env.refresh_observation()
-
     def settle(self, n: int) -> None:
         """``n`` of the env's own settle steps (settle action, cameras off, not counted)."""
         a = np.asarray(self.protocol.settle_action, dtype=np.float64)
