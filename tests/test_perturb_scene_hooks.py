@@ -69,28 +69,40 @@ def mw():
     env.close()
 
 
+def _axes_act_and_control_restored(env, proto, task, level, camera, min_image_diff):
+    """Every scene axis at ``level``: the episode records it; a visual axis changes ``camera``'s image
+    by more than ``min_image_diff`` (mean) and neither the physics nor the state, a physics axis moves
+    the physics; the control episode after it is bit-identical to the first (these simulators keep
+    their model across resets: the hook restored it). Returns the first control observation and each
+    axis's (observation, perturbation record)."""
+    c0, _ = _reset(env, proto, task, "")
+    seen = {}
+    for axis in SCENE:
+        obs, info = _reset(env, proto, task, f"{axis}:{level}")
+        p = info["episode_extra"]["perturbation"]
+        assert (p["axis"], p["level"]) == (axis, level) and p["params"], axis
+        diff = np.abs(obs["images"][camera].astype(int) - c0["images"][camera]).mean()
+        if axis in VISUAL:
+            assert diff > min_image_diff, axis
+            assert np.array_equal(_physics(obs), _physics(c0)) and np.array_equal(obs["state"], c0["state"]), axis
+        else:
+            assert not np.allclose(_physics(obs), _physics(c0), atol=1e-3), axis
+        c1, info_c = _reset(env, proto, task, "")
+        assert info_c["episode_extra"]["perturbation"] is None
+        assert np.array_equal(c1["images"][camera], c0["images"][camera]), axis
+        assert np.array_equal(_physics(c1), _physics(c0)), axis
+        seen[axis] = (obs, p)
+    return c0, seen
+
+
 @pytest.mark.sim
 def test_metaworld_every_scene_axis_acts_and_the_control_stays_identical(mw):
     proto, env = mw
-    c0, _ = _reset(env, proto, 2, "")
-    for axis in SCENE:
-        obs, info = _reset(env, proto, 2, f"{axis}:3")
-        p = info["episode_extra"]["perturbation"]
-        assert (p["axis"], p["level"]) == (axis, 3) and p["params"]
-        again, info2 = _reset(env, proto, 2, f"{axis}:3")  # deterministic from the episode key
-        assert info2["episode_extra"]["perturbation"] == p
-        assert np.array_equal(again["images"]["corner2"], obs["images"]["corner2"])
-        img_diff = np.abs(obs["images"]["corner2"].astype(int) - c0["images"]["corner2"]).mean()
-        if axis in VISUAL:
-            assert img_diff > 0.5, axis
-            assert np.array_equal(obs["sim_obs"], c0["sim_obs"]) and np.array_equal(obs["state"], c0["state"])
-        else:
-            assert not np.allclose(obs["sim_obs"], c0["sim_obs"], atol=1e-3), axis
-        # the next control is the control: Meta-World keeps its model, the hook restored it
-        c1, info_c = _reset(env, proto, 2, "")
-        assert info_c["episode_extra"]["perturbation"] is None
-        assert np.array_equal(c1["images"]["corner2"], c0["images"]["corner2"]), axis
-        assert np.array_equal(c1["sim_obs"], c0["sim_obs"]), axis
+    c0, seen = _axes_act_and_control_restored(env, proto, 2, 3, "corner2", 0.5)
+    for axis, (obs, p) in seen.items():  # deterministic from the episode key, after a control too
+        again, info = _reset(env, proto, 2, f"{axis}:3")
+        assert info["episode_extra"]["perturbation"] == p
+        assert np.array_equal(again["images"]["corner2"], obs["images"]["corner2"]), axis
     # the corner camera renders upside down (the env flips it): a small orbit keeps its own roll,
     # so camera:1 looks like the control, not like the control turned 180 degrees
     cam1, _ = _reset(env, proto, 2, "camera:1")
@@ -150,18 +162,7 @@ def test_yam_scene_axes_control_restored_and_expert(yam):
     from deva_bench.policy.yam_scripted import YamScriptedExpert
 
     proto, env = yam
-    c0, _ = _reset(env, proto, 0, "")
-    for axis in SCENE:
-        obs, info = _reset(env, proto, 0, f"{axis}:4")
-        assert info["episode_extra"]["perturbation"]["axis"] == axis
-        diff = np.abs(obs["images"]["head"].astype(int) - c0["images"]["head"]).mean()
-        if axis in VISUAL:
-            assert diff > 1.0 and np.array_equal(_physics(obs), _physics(c0)), axis
-        else:
-            assert not np.allclose(_physics(obs), _physics(c0), atol=1e-3), axis
-        c1, _ = _reset(env, proto, 0, "")  # soft reset keeps the model: restored before it
-        assert np.array_equal(c1["images"]["head"], c0["images"]["head"]), axis
-        assert np.array_equal(_physics(c1), _physics(c0)), axis
+    _axes_act_and_control_restored(env, proto, 0, 4, "head", 1.0)  # soft reset keeps the model
     expert = YamScriptedExpert("full")
     ok0, n0, s0, _ = _rollout(env, proto, 0, "", expert, 40)
     ok, n, s, _ = _rollout(env, proto, 0, "camera:5", expert, 40)
