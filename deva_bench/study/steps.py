@@ -290,10 +290,11 @@ def _recorded_weights(out: Path) -> dict:
 
 def record_weights(out: Path, run_dir: Path, folder: Path) -> None:
     """Note in ``out/weights.json`` which weights (the digest of ``folder``'s) ``run_dir`` evaluates."""
-    digest = _weights_digest(folder)
-    if digest is None:
+    digest, old = _weights_digest(folder), _recorded_weights(out)
+    key = str(Path(run_dir).relative_to(out))
+    if digest is None or old.get(key) == digest:
         return
-    rec = {**_recorded_weights(out), str(Path(run_dir).relative_to(out)): digest}
+    rec = {**old, key: digest}
     tmp = out / (WEIGHTS + ".tmp")
     tmp.write_text(json.dumps(rec, indent=1, sort_keys=True) + "\n", encoding="utf-8")
     os.replace(tmp, out / WEIGHTS)
