@@ -143,14 +143,27 @@ def test_render_report_prints_every_row_and_the_ratios():
 
     assert _throughput([10.0, 12.0, 14.0], [5, 5, 5], 1) == {"episodes_per_s": 0.5, "ms_per_step": 400.0}
     assert _throughput([10.0, 10.5, 12.0, 12.5], [5, 5, 5, 5], 2)["episodes_per_s"] == pytest.approx(1.0)
-    speed = {"a_raw": 0.1, "b_every": 0.1, "c1": 0.11, "c5": 0.32, "c8": 0.4, "pool1": 0.3, "pool2": 0.5}
+    speed = {"a_raw": 0.1, "a_raw1": 0.05, "b_every": 0.1, "c1": 0.11, "c5": 0.32, "c8": 0.4, "pool1": 0.3, "pool2": 0.5}
     runs = {v: [{"episodes_per_s": s, "ms_per_step": 100 / s, "errors": 0}] for v, s in speed.items()}
     out = _report("libero_spatial", 0, 3, 1, 40, 8, 0.5, runs, [list(VARIANTS)],
-                  {"episodes": 40, "first_mb": 2600, "last_mb": 2610}, load_suite("libero_spatial"))
-    assert out["ratios"] == {"c5_over_a": 3.2, "c1_over_a": 1.1, "c8_over_a": 4.0, "b_over_a": 1.0,
-                             "pool2_over_pool1": 1.667}
-    assert [line.split()[0] for line in out["table"][1:8]] == list(VARIANTS)
-    assert out["table"][-1] == "RSS over 40 lazy episodes: first 2600 MB, last 2610 MB"
+                  {"episodes": 40, "first_mb": 2600, "last_mb": 2610, "halves_median_mb": [2600, 2601],
+                   "halves_peak_mb": [2650, 2649]}, load_suite("libero_spatial"))
+    assert out["ratios"] == {"c5_over_a": 3.2, "c1_over_a": 2.2, "c8_over_a": 4.0, "b_over_a": 1.0,
+                             "pool2_over_pool1": 1.667}  # c1 against the raw loop at execute 1 (same actions)
+    assert [line.split()[0] for line in out["table"][1:9]] == list(VARIANTS)
+    assert out["table"][-1] == ("RSS over 40 lazy episodes: first 2600 MB, last 2610 MB; median first/second half "
+                                "[2600, 2601] MB, peak [2650, 2649] MB")
+
+
+def test_rss_flatness_tells_swings_from_a_leak():
+    from deva_bench.bench.render import rss_flatness
+
+    swings = [1832, 1413, 1832, 1562, 1589, 1569, 1589, 1826, 1838, 1577] * 4  # hard resets: up and down
+    flat = rss_flatness(swings)
+    assert flat["halves_median_mb"][0] == flat["halves_median_mb"][1] and flat["halves_peak_mb"] == [1838, 1838]
+    leak = rss_flatness([1500 + 10 * i for i in range(40)])
+    assert leak["halves_median_mb"] == [1595, 1795] and leak["halves_peak_mb"] == [1690, 1890]
+    assert rss_flatness([1, 2, 3])["halves_median_mb"] is None  # too few episodes to tell
 
 
 def test_bench_render_refuses_bad_arguments_before_running():
@@ -178,6 +191,24 @@ def test_bench_render_runs_end_to_end_with_tiny_settings(tmp_path):
     assert res["ratios"]["c5_over_a"] > 0 and res["ratios"]["pool2_over_pool1"] > 0
     assert res["rss"]["episodes"] == 2 and res["rss"]["first_mb"] > 500  # a LIBERO env lives in this process
     assert any(line.startswith("c5_over_a = ") for line in res["table"]) and '"table"' in p.stdout
+
+
+@pytest.mark.sim
+def test_bench_execution_runs_end_to_end_with_tiny_settings(tmp_path):
+    """``bench --mode execution`` (the official-style loop shared with --mode render, the harness
+    in-process and the pool), tiny: 1 episode of 2 steps each; every row, ratio and memory line."""
+    out = tmp_path / "execution.json"
+    p = subprocess.run([*deva_cmd(), "bench", "libero_spatial", "--mode", "execution", "--n", "1", "--max-steps", "2",
+                        "--arg", "workers=1", "--json", str(out)],
+                       capture_output=True, text=True, timeout=900, env=cli_env(MUJOCO_GL="egl"))
+    assert p.returncode == 0, p.stderr[-3000:]
+    res = json.loads(out.read_text())
+    for row in ("a_bare", "b_inprocess", "c_pool"):
+        assert res[row]["steps"] == 2 and res[row]["steps_per_s"] > 0, res[row]
+    assert res["b_inprocess"]["errors"] == 0 and res["c_pool"]["errors"] == 0
+    assert res["ratio_b_over_a"] > 0 and res["ratio_c_over_b"] > 0
+    assert res["a_bare"]["memory"] and res["c_pool"]["memory_per_worker"]  # a LIBERO env in each process
+    assert res["cameras"] == ["agentview", "robot0_eye_in_hand"]
 
 
 @pytest.mark.parametrize("backend", ["inprocess", pytest.param("pool", marks=pytest.mark.sim)])

@@ -13,6 +13,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from deva_bench.bench.libero_raw import CAMERAS
+
 
 class Sampler:
     """A background thread calling ``sample()`` every ``period`` s while the ``with`` block runs
@@ -76,44 +78,18 @@ class MemorySampler(Sampler):
         return out
 
 
-def _bare_libero(proto, task: int, episodes: int, max_steps: int, cameras, seed: int) -> dict[str, Any]:
-    """What a hand-written openpi-style script does: OffScreenRenderEnv, seed, reset, init state,
-    settle steps, then zero actions (gripper open) to the cap; images flipped like the harness."""
+def _bare_libero(proto, task: int, episodes: int, max_steps: int, seed: int) -> dict[str, Any]:
+    """The official-style loop (``bench/libero_raw.py``) with zero actions, gripper open."""
     import numpy as np
 
-    from deva_bench.envs.libero.loader import import_libero, load_init_states, task_files
+    from deva_bench.bench.libero_raw import official_libero_loop
 
-    t0 = time.perf_counter()
-    files = task_files(proto.name, proto.tasks[task])
-    init_states = load_init_states(str(files.init_states))
-    h, w = proto.resolution
-    env = import_libero().OffScreenRenderEnv(
-        bddl_file_name=str(files.bddl), camera_heights=h, camera_widths=w, camera_names=list(cameras),
-        control_freq=int(proto.options.get("control_freq", 20)),
-        controller=str(proto.options.get("controller", "OSC_POSE")),
-        hard_reset=bool(proto.options.get("hard_reset", True)))
-    settle = np.asarray(proto.settle_action, dtype=np.float64)
     action = np.zeros(proto.action_dim)
     action[-1] = -1.0
-    ep_times, steps = [], 0
-    try:
-        for i in range(episodes):
-            te = time.perf_counter()
-            env.seed(seed)
-            env.reset()
-            env.set_init_state(init_states[i])
-            for _ in range(proto.settle_steps):
-                env.step(settle.copy())
-            for _ in range(max_steps):
-                raw, _, done, _ = env.step(action.copy())
-                _ = [np.ascontiguousarray(raw[f"{c}_image"][::-1, ::-1]) for c in cameras]
-                steps += 1
-                if done:
-                    break
-            ep_times.append(time.perf_counter() - te)
-    finally:
-        env.close()
-    return {"wall_s": time.perf_counter() - t0, "steps": steps, "episode_s": ep_times}
+    t0 = time.perf_counter()
+    m = official_libero_loop(proto, task, episodes, max_steps, seed, lambda i, obs: action)
+    return {"wall_s": time.perf_counter() - t0, "steps": sum(m["steps"]),
+            "episode_s": [e - s for s, e in zip(m["starts"], m["ends"])]}
 
 
 def _harness(suite: str, task: int, episodes: int, max_steps: int, seed: int, backend: str, workers: int,
@@ -154,11 +130,11 @@ def bench_execution(suite: str = "libero_spatial", task: int = 0, episodes: int 
 
         raise UsageError(f"bench --mode execution: the bare loop is written for LIBERO suites, not {suite!r}")
     out: dict[str, Any] = {"suite": suite, "task": task, "episodes": episodes, "max_steps": max_steps,
-                           "workers": workers, "cameras": list(proto.cameras), "resolution": list(proto.resolution),
+                           "workers": workers, "cameras": list(CAMERAS), "resolution": list(proto.resolution),
                            "cpu_count": os.cpu_count()}
     with tempfile.TemporaryDirectory() as tmp:
         with MemorySampler() as mem_a:
-            a = _bare_libero(proto, task, episodes, max_steps, proto.cameras, seed)
+            a = _bare_libero(proto, task, episodes, max_steps, seed)
         with MemorySampler() as mem_b:
             b = _harness(suite, task, episodes, max_steps, seed, "inprocess", 1, Path(tmp) / "b")
         with MemorySampler() as mem_c:

@@ -1,9 +1,11 @@
 """``deva-bench bench libero_spatial --mode render``: what lazy rendering (issue 14) buys, measured
 through the product. In ONE run, with the variants' order alternating between repeats, it times:
 
-- ``a_raw``: an official-style loop (hf-libero ``OffScreenRenderEnv`` made as the openpi / OpenVLA
-  scripts make it, both cameras rendered every step, 10 settle steps, a chunked policy queried every
-  ``execute`` steps) -- the baseline the targets are ratios to;
+- ``a_raw`` / ``a_raw1``: an official-style loop (hf-libero ``OffScreenRenderEnv`` made as the
+  openpi / OpenVLA scripts make it, both cameras rendered every step, 10 settle steps, the chunked
+  policy queried every 5 / every step) -- the baselines the targets are ratios to: each deva-bench
+  variant is compared with the raw loop that executes the SAME actions (``c1`` with ``a_raw1``, the
+  execute-5 variants with ``a_raw``), so physics and contacts are the same work on both sides;
 - ``b_every``: deva-bench (``run_evaluation``, in-process) rendering every step (execute 5);
 - ``c1`` / ``c5`` / ``c8``: deva-bench with lazy rendering (``ExecConfig(lazy_observations=True)``)
   at execute 1, 5 and 8;
@@ -35,6 +37,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from deva_bench.bench.execution import Sampler
+from deva_bench.bench.libero_raw import CAMERAS
 from deva_bench.policy.base import EpisodeInfo, Policy, PolicySpec
 
 EXECUTES = (1, 5, 8)
@@ -132,48 +135,23 @@ def _throughput(times: Sequence[float], steps: Sequence[int], warmup: int) -> di
 
 def raw_loop(proto, task: int, episodes: int, max_steps: int, seed: int, execute: int, chunk: int,
              scale: float) -> dict[str, Any]:
-    """The official-style loop: ``OffScreenRenderEnv(bddl, camera_heights, camera_widths)`` (library
-    defaults otherwise: agentview + wrist camera), per episode ``seed``, ``reset``,
-    ``set_init_state``, settle steps with the settle action, then the policy queried every
-    ``execute`` steps while both images (flipped [::-1, ::-1]) and the state are built every step."""
-    from deva_bench.envs.libero.loader import (import_libero, instruction_from_task_name, load_init_states,
-                                               task_files)
+    """The official-style loop (``bench/libero_raw.py``) with the bench's chunked policy queried every
+    ``execute`` steps; completion times and RSS per episode, like ``harness``."""
+    from deva_bench.bench.libero_raw import official_libero_loop
+    from deva_bench.envs.libero.loader import instruction_from_task_name
     from deva_bench.policy.chunking import ChunkExecutor
     from deva_bench.runner.episode import episode_info
     from deva_bench.types import EpisodeKey
 
-    files = task_files(proto.name, proto.tasks[task])
-    init_states = load_init_states(str(files.init_states))
-    h, w = proto.resolution
-    env = import_libero().OffScreenRenderEnv(bddl_file_name=str(files.bddl), camera_heights=h, camera_widths=w)
     ex = ChunkExecutor(ChunkedRandomPolicy(proto.action_dim, chunk, scale), execute=execute)
-    settle = np.asarray(proto.settle_action, dtype=np.float64)
-    cams = ("agentview", "robot0_eye_in_hand")  # the library default camera_names
-    times, steps, rss = [], [], []
-    try:
-        for i in range(episodes):
-            key = EpisodeKey(proto.name, task, seed, i)
-            env.seed(seed)
-            env.reset()
-            raw = env.set_init_state(init_states[proto.init_state_index(i)])
-            for _ in range(proto.settle_steps):
-                raw, _, _, _ = env.step(settle.copy())
-            ex.reset(0, episode_info(proto, key, instruction_from_task_name(proto.tasks[task])))
-            n = 0
-            for n in range(1, max_steps + 1):
-                obs = {"images": {c: np.ascontiguousarray(raw[f"{c}_image"][::-1, ::-1]) for c in cams},
-                       "state": np.concatenate([raw["robot0_eef_pos"], raw["robot0_eef_quat"],
-                                                raw["robot0_gripper_qpos"]])}
-                action = ex.next_actions([0], [obs])[0]
-                raw, _, done, _ = env.step(np.asarray(action, dtype=np.float64))
-                if done:
-                    break
-            times.append(time.perf_counter())
-            steps.append(n)
-            rss.append(rss_bytes())
-    finally:
-        env.close()
-    return {"times": times, "steps": steps, "rss": rss, "errors": 0}
+    instruction = instruction_from_task_name(proto.tasks[task])
+
+    def start(i: int) -> None:
+        ex.reset(0, episode_info(proto, EpisodeKey(proto.name, task, seed, i), instruction))
+
+    m = official_libero_loop(proto, task, episodes, max_steps, seed, lambda i, obs: ex.next_actions([0], [obs])[0],
+                             on_episode_start=start, after_episode=rss_bytes)
+    return {"times": m["ends"], "steps": m["steps"], "rss": m["after"], "errors": 0}
 
 
 def harness(suite: str, task: int, episodes: int, max_steps: int, seed: int, execute: int, lazy: bool,
@@ -195,6 +173,7 @@ def harness(suite: str, task: int, episodes: int, max_steps: int, seed: int, exe
 
 VARIANTS = {  # name: (execute, lazy, backend, workers); None = the raw loop
     "a_raw": None,
+    "a_raw1": None,
     "b_every": (5, False, "inprocess", 1),
     "c1": (1, True, "inprocess", 1),
     "c5": (5, True, "inprocess", 1),
@@ -202,6 +181,22 @@ VARIANTS = {  # name: (execute, lazy, backend, workers); None = the raw loop
     "pool1": (5, True, "pool", 1),
     "pool2": (5, True, "pool", 2),
 }
+
+
+RAW_EXECUTE = {"a_raw": 5, "a_raw1": 1}  # the raw loops' execute (the actions they run)
+
+
+def rss_flatness(mb: Sequence[float]) -> dict[str, Any]:
+    """Does memory keep growing? The first and second half of the episodes' RSS samples compared by
+    median and by peak (a hard reset frees and re-allocates the model, so single samples swing by
+    hundreds of MB; a leak shows as a second half above the first)."""
+    xs = [float(x) for x in mb]
+    if len(xs) < 4:
+        return {"halves_median_mb": None, "halves_peak_mb": None}
+    h = len(xs) // 2
+    first, second = xs[:h], xs[h:]
+    return {"halves_median_mb": [round(statistics.median(first)), round(statistics.median(second))],
+            "halves_peak_mb": [round(max(first)), round(max(second))]}
 
 
 def _median(xs):
@@ -250,22 +245,25 @@ def bench_render(suite: str = "libero_spatial", task: int = 0, episodes: int = 3
                 order_log.append(order)
                 for v in order:
                     spec = VARIANTS[v]
+                    load0 = os.getloadavg()[0]
                     if spec is None:
-                        m = raw_loop(proto, task, episodes, max_steps, seed, 5, chunk, scale)
+                        m = raw_loop(proto, task, episodes, max_steps, seed, RAW_EXECUTE[v], chunk, scale)
                         warm = 1
                     else:
                         ex, lazy, backend, workers = spec
                         m = harness(suite, task, episodes * workers, max_steps, seed, ex, lazy, backend, workers,
                                     Path(tmp) / f"{v}-{r}")
                         warm = workers
-                    runs[v].append({**m, **_throughput(m["times"], m["steps"], warm)})
+                    runs[v].append({**m, **_throughput(m["times"], m["steps"], warm),
+                                    "load_1min": [round(load0, 2), round(os.getloadavg()[0], 2)]})
             rss = None
             if rss_episodes:
                 m = harness(suite, task, rss_episodes, rss_max_steps, seed, 5, True, "inprocess", 1, Path(tmp) / "rss")
                 mb = [x / 2**20 for x in m["rss"]]
                 rss = {"episodes": len(mb), "max_steps": rss_max_steps, "first_mb": round(mb[0]) if mb else None,
                        "last_mb": round(mb[-1]) if mb else None, "max_mb": round(max(mb)) if mb else None,
-                       "growth_mb": round(mb[-1] - mb[0]) if mb else None, "errors": m["errors"]}
+                       "growth_mb": round(mb[-1] - mb[0]) if mb else None, "errors": m["errors"],
+                       **rss_flatness(mb), "curve_mb": [round(x) for x in mb]}
         finally:
             if saved is None:
                 os.environ.pop("DEVA_EXTRA_POLICIES", None)
@@ -280,13 +278,14 @@ def _report(suite, task, episodes, repeats, max_steps, chunk, scale, runs, order
         rows[v] = {"episodes_per_s": _round(_median([m["episodes_per_s"] for m in ms]), 4),
                    "ms_per_step": _round(_median([m["ms_per_step"] for m in ms]), 1),
                    "per_repeat_episodes_per_s": [_round(m["episodes_per_s"], 4) for m in ms],
+                   "load_1min_start_end": [m.get("load_1min") for m in ms],
                    "errors": sum(m["errors"] for m in ms)}
         first = next((m.get("first_error") for m in ms if m.get("first_error")), None)
         if first:
             rows[v]["first_error"] = first
     eps = {v: r["episodes_per_s"] for v, r in rows.items()}
     ratios = {"c5_over_a": _ratio(eps.get("c5"), eps.get("a_raw")),
-              "c1_over_a": _ratio(eps.get("c1"), eps.get("a_raw")),
+              "c1_over_a": _ratio(eps.get("c1"), eps.get("a_raw1")),
               "c8_over_a": _ratio(eps.get("c8"), eps.get("a_raw")),
               "b_over_a": _ratio(eps.get("b_every"), eps.get("a_raw")),
               "pool2_over_pool1": _ratio(eps.get("pool2"), eps.get("pool1"))}
@@ -295,9 +294,10 @@ def _report(suite, task, episodes, repeats, max_steps, chunk, scale, runs, order
         table.append(f"{v:<10} {_fmt(r['episodes_per_s'], 4):>11} {_fmt(r['ms_per_step'], 1):>8}")
     table += [f"{k} = {_fmt(x, 3)}" for k, x in ratios.items() if x is not None]
     if rss:
-        table.append(f"RSS over {rss['episodes']} lazy episodes: first {rss['first_mb']} MB, last {rss['last_mb']} MB")
+        table.append(f"RSS over {rss['episodes']} lazy episodes: first {rss['first_mb']} MB, last {rss['last_mb']} MB; "
+                     f"median first/second half {rss['halves_median_mb']} MB, peak {rss['halves_peak_mb']} MB")
     return {"suite": suite, "task": task, "episodes_per_worker_and_run": episodes, "repeats": repeats,
-            "max_steps": max_steps, "settle_steps": proto.settle_steps, "cameras": ["agentview", "robot0_eye_in_hand"],
+            "max_steps": max_steps, "settle_steps": proto.settle_steps, "cameras": list(CAMERAS),
             "resolution": list(proto.resolution), "policy": f"ChunkedRandomPolicy(chunk={chunk}, scale={scale})",
             "cpu_count": os.cpu_count(), "lp_num_threads": os.environ.get("LP_NUM_THREADS"),
             "order": order_log, "variants": rows, "ratios": ratios,
