@@ -188,6 +188,7 @@ def test_the_guidance_figure_shown_is_the_studys_own(tmp_path):
     ({"eval": {**SMALL["eval"], "policy_args": {"thread": 1}}}, ("eval.policy_args", "'thread'", "'threads'")),
     ({"baselines": {"b": {"policy": "random", "policy_args": {"scael": 1}}}}, ("baselines.b.policy_args", "'scale'")),
     ({"demos": {**SMALL["demos"], "policy": "scripted"}, "suite": "libero_spatial", "tasks": None}, ("demos.policy",)),
+    ({"eval": {**SMALL["eval"], "policy_args": {"checkpoint": "/x"}}}, ("eval.policy_args", "checkpoint", "each variant")),
 ])
 def test_policy_arguments_are_checked_before_anything_is_written(tmp_path, capsys, change, needles):
     """A policy argument its adapter does not take is found when the study is read, not after the

@@ -234,6 +234,8 @@ def parse_study(doc: Any, source: str = "study") -> Study:
     if reference not in names:
         raise UsageError(f"reference: {reference!r} is not a row.{suggest(str(reference), names)} Rows: {', '.join(names)}")
     demo_args, eval_args = _args(demos, "policy_args", "demos"), _args(ev, "policy_args", "eval")
+    if "checkpoint" in eval_args:
+        raise UsageError("eval.policy_args: no 'checkpoint' (each variant row is evaluated with its own)")
     demo_policy = _check_policy(demos["policy"], demo_args, simulator, "demos")
     _check_policy("deva", {**eval_args, "checkpoint": ""}, simulator, "eval")   # the checkpoint: each row's
     s1, s2 = _int(tr, "stage1_steps", "train"), _int(tr, "stage2_steps", "train")
