@@ -284,3 +284,76 @@ def test_an_interpreter_that_cannot_run_is_a_one_line_error(tmp_path):
         with pytest.raises(UsageError, match="not an executable file") as e:
             lerobot_python(str(bad))
         assert "scripts/setup_lerobot.sh" in str(e.value)
+
+
+# -- a server never outlives the process that started it ---------------------------------------------
+def _alive(pid: int) -> bool:
+    """True while ``pid`` runs (a zombie nobody reaped counts as gone)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, IndexError):
+        return False
+
+
+def _kill_parent_and_check_server_is_gone(script: str, *args):
+    """Run ``script`` (it starts a server, prints its pid, then sleeps), SIGKILL it and assert the
+    server exits within a few seconds."""
+    import os
+    import signal
+    import sys
+    import time
+
+    parent = subprocess.Popen([sys.executable, "-c", script, *map(str, args)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL, env=cli_env())
+    server = None
+    try:
+        line = parent.stdout.readline()
+        if not line.startswith("server pid "):
+            parent.kill()
+            pytest.fail(f"the parent did not start a server: {line!r} {parent.communicate()[1][-3000:]}")
+        server = int(line.split()[-1])
+        assert _alive(server)
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait(timeout=10)
+        deadline = time.monotonic() + 15
+        while _alive(server) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _alive(server), f"server {server} outlived its SIGKILLed parent"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        if server is not None and _alive(server):
+            os.kill(server, signal.SIGKILL)
+
+
+SERVE_AND_SLEEP = textwrap.dedent("""
+    import subprocess, sys, time
+    proc = subprocess.Popen([sys.executable, "-m", "deva_bench", "serve", "--policy", "zero", "--action-dim", "4",
+                             "--port", "0", "--exit-with-parent"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    assert "ws://" in proc.stdout.readline()
+    print("server pid", proc.pid, flush=True)
+    time.sleep(600)
+""")
+
+
+def test_serve_exit_with_parent_stops_when_the_parent_is_killed():
+    """``deva-bench serve --exit-with-parent`` stops when its stdin (a pipe the parent holds) closes,
+    which a SIGKILLed parent's does too."""
+    _kill_parent_and_check_server_is_gone(SERVE_AND_SLEEP)
+
+
+LEROBOT_AND_SLEEP = textwrap.dedent("""
+    import sys, time
+    from deva_bench.policy.lerobot.client import LeRobotPolicy
+    pol = LeRobotPolicy(path=sys.argv[1])
+    pol._server()
+    print("server pid", pol._proc.pid, flush=True)
+    time.sleep(600)
+""")
+
+
+@needs_venv
+def test_lerobot_server_exits_when_the_run_is_killed(policies):
+    """The LeRobot server (``deva-bench serve`` in .venv-lerobot) of a policy whose process is
+    SIGKILLed exits by itself, instead of running forever."""
+    _kill_parent_and_check_server_is_gone(LEROBOT_AND_SLEEP, policies["act"])

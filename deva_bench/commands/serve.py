@@ -24,6 +24,30 @@ def add_arguments(p):
     p.add_argument("--max-message-mb", type=float, default=32.0, help="largest accepted frame (MiB)")
     p.add_argument("--max-connections", type=int, default=64,
                    help="most open connections; more get HTTP 503 (clients retry) (default 64)")
+    p.add_argument("--exit-with-parent", action="store_true",
+                   help="stop when stdin reaches its end: the starting process passes a pipe and holds its "
+                        "write end, which closes when that process exits, even SIGKILLed")
+
+
+def exit_at_stdin_end() -> None:
+    """SIGTERM this process (the way ``serve`` is stopped) once stdin reaches its end. The parent
+    holds the pipe's write end; it closes when the parent exits, however it dies. The same signal
+    a ``--sim-python`` worker takes as its cue to stop (EOF on its request pipe)."""
+    import signal
+    import threading
+
+    def watch():
+        while True:
+            try:
+                if not os.read(0, 1 << 16):
+                    break
+            except InterruptedError:
+                continue
+            except OSError:
+                break
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, daemon=True, name="deva-serve-parent").start()
 
 
 def main(args) -> int:
@@ -40,6 +64,8 @@ def main(args) -> int:
         raise UsageError("--max-batch and --max-connections must be >= 1, --batch-wait-ms >= 0 "
                          "and --max-message-mb > 0")
     mapping = resolve_mapping(args.mapping)
+    if args.exit_with_parent:
+        exit_at_stdin_end()
     policy, decl, _ = make_policy(args.policy, parse_policy_args(args.policy_arg), action_dim=args.action_dim)
     server = PolicyServer(policy, host=args.host, port=args.port, mapping=mapping, api_key=args.api_key,
                           max_message_bytes=int(args.max_message_mb * 2**20), batch_wait_ms=args.batch_wait_ms,

@@ -4,7 +4,8 @@ LeRobot venv on 127.0.0.1 and reached over the openpi protocol through :class:`R
 The spec comes from the folder's ``config.json`` (:mod:`.features`), so ``run`` checks cameras,
 image size, state and action sizes against the suite before the server is started. The server is
 started at the first episode; if it cannot start (lerobot cannot load the folder, say), every
-episode records that one-line error. ``close`` stops it.
+episode records that one-line error. ``close`` stops it; so does this process's death, however it
+dies: the server runs with ``--exit-with-parent`` on a stdin pipe only this process holds.
 """
 from __future__ import annotations
 
@@ -78,7 +79,8 @@ class LeRobotPolicy(Policy):
         """The server's command line (``deva-bench serve`` in the LeRobot venv, loopback, a free port)."""
         return [self.python, "-m", "deva_bench", "serve", "--policy", SERVER_POLICY,
                 "--policy-arg", f"path={json.dumps(self.path)}", "--policy-arg", f"device={self.device}",
-                "--policy-arg", f"cameras={json.dumps(self.cameras)}", "--host", "127.0.0.1", "--port", "0"]
+                "--policy-arg", f"cameras={json.dumps(self.cameras)}", "--host", "127.0.0.1", "--port", "0",
+                "--exit-with-parent"]
 
     def _server(self):
         if self._remote is not None:
@@ -90,7 +92,7 @@ class LeRobotPolicy(Policy):
         self._log = tempfile.TemporaryFile(mode="w+", prefix="deva-lerobot-serve-")
         t0 = time.perf_counter()
         self._proc = subprocess.Popen(self.command(), stdout=subprocess.PIPE, stderr=self._log, text=True,
-                                      stdin=subprocess.DEVNULL, **process_options())
+                                      stdin=subprocess.PIPE, **process_options())
         line = _address_line(self._proc, self._log, self.startup_timeout)
         if "ws://" not in line:
             if line == "" and self._proc.poll() is None:
@@ -119,6 +121,11 @@ class LeRobotPolicy(Policy):
 
     def _stop(self) -> None:
         proc, self._proc = self._proc, None
+        if proc is not None:
+            try:
+                proc.stdin.close()
+            except OSError:
+                pass
         if proc is not None and proc.poll() is None:
             proc.terminate()
             try:
