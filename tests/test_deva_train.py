@@ -513,3 +513,29 @@ def test_a_train_step_on_relative_depth_learns_from_the_nearest_pixels(tmp_path)
     hist = _history(out)
     assert [r["phase"] for r in hist] == ["tokenizer", "stage1", "stage1"]
     assert all(np.isfinite(r["depth"]) and r["depth"] > 0 and np.isfinite(r["affordance"]) for r in hist[1:])
+
+
+def test_resume_with_another_steps_total_keeps_the_schedule_already_run_or_is_refused(tmp_path, capsys):
+    """--steps on --resume: with the default schedule (decay to the phase's end) the learning rate of
+    the steps already run depends on the total, so another total is a one-line error naming the
+    run's; with a fixed warm-up and decay_end before those steps it is not, and the extended run
+    equals one started with the longer total."""
+    from deva_bench.models.deva.train import train_stage
+
+    d = write_dataset(tmp_path / "data", episodes=2)
+    kw = dict(steps=4, batch=1, save_every=2, log_every=1)
+    train_stage(1, d, out=tmp_path / "cut", overrides=["tokenizer.steps=1"], stop_after=3, **kw)
+    args = ["train", "deva", "--stage", "1", "--data", str(d), "--out", str(tmp_path / "cut"), "--resume"]
+    capsys.readouterr()
+    assert cli([*args, "--steps", "6"]) == 2
+    err = capsys.readouterr().err
+    assert "--steps 6" in err and "runs 4 stage steps" in err and len(err.strip().splitlines()) == 1, err
+    assert cli([*args, "--steps", "2"]) == 2          # not more than the steps already done
+    assert "has done 2 of its 4" in capsys.readouterr().err
+
+    fixed = ["tokenizer.steps=1", "train.warmup=1", "train.decay_end=2"]
+    longer = train_stage(1, d, out=tmp_path / "six", overrides=fixed, **{**kw, "steps": 6})
+    train_stage(1, d, out=tmp_path / "ext", overrides=fixed, stop_after=3, **kw)
+    train_stage(1, d, out=tmp_path / "ext", resume=True, steps=6)
+    assert [(r["step"], r["lr"], r["total"]) for r in _history(longer)] == \
+        [(r["step"], r["lr"], r["total"]) for r in _history(tmp_path / "ext")]

@@ -36,7 +36,7 @@ from deva_bench.models.deva.model import DevaModel
 from deva_bench.models.deva.sampler import BatchSampler
 from deva_bench.models.deva.train_eval import check_eval, launch_eval, wait_evals
 from deva_bench.models.deva.train_history import LOG_TERMS, PLOT, plot_history, read_history, write_history
-from deva_bench.models.deva.train_loop import make_optimizer, train
+from deva_bench.models.deva.train_loop import make_optimizer, phase_schedule, train
 from deva_bench.models.deva.train_setup import check_targets, dataset_for, model_for
 from deva_bench.models.deva.train_state import (STATE, load_train_state, model_from_train_state, read_train_state,
                                                 resume_accumulate, save_train_state)
@@ -112,6 +112,7 @@ def _train_stage(stage, data, out, d, *, config, init, overrides, steps, batch, 
                                       overrides=overrides, seed=seed)
     if resume:
         seed = _resumed_seed(out, meta, seed)
+        _check_resumed_steps(out, read_train_state(out), model.cfg.train, stage, steps)
     tc = _apply_train_options(model, steps, batch, save_every)
     if resume:      # the data position is a global batch: keep it, whatever the process count
         accumulate = resume_accumulate(read_train_state(out), tc.batch, accumulate, d.world)
@@ -157,6 +158,22 @@ def _resumed_seed(out: Path, meta: dict, seed: int | None) -> int:
     if seed is not None and seed != saved:
         raise UsageError(f"--seed {seed}: the training in {out} uses seed {saved}; drop --seed to resume it")
     return saved
+
+
+def _check_resumed_steps(out: Path, doc: dict, tc, stage: int, steps: int | None) -> None:
+    """A UsageError unless ``steps`` (``--steps`` on ``--resume``) keeps the learning rate of every
+    stage step the resumed run (state ``doc``) has already done: the run's own total, or another one
+    the schedule of those steps does not depend on (e.g. a fixed ``train.decay_end`` past them)."""
+    if steps is None or steps == tc.steps:
+        return
+    done = int(doc["step"]) + 1 if doc.get("phase") == f"stage{stage}" else 0
+    if steps <= done:
+        raise UsageError(f"--steps {steps}: the training in {out} has done {done} of its {tc.steps} stage steps")
+    old, new = phase_schedule(tc, tc.steps), phase_schedule(tc, steps)
+    changed = next((s for s in range(done) if old(s) != new(s)), None)
+    if changed is not None:
+        raise UsageError(f"--steps {steps}: the training in {out} runs {tc.steps} stage steps and its learning-rate "
+                         f"schedule depends on them (step {changed} would change); drop --steps to resume it")
 
 
 def _apply_train_options(model: DevaModel, steps, batch, save_every):

@@ -38,10 +38,15 @@ def make_optimizer(model: DevaModel, stage, steps: int):
     if not params:
         raise UsageError(f"phase {stage!r} of config {model.cfg.name!r} has nothing to train")
     opt = torch.optim.AdamW(params, lr=tc.lr, betas=tuple(tc.betas), eps=tc.eps, weight_decay=tc.weight_decay)
-    decay_end = tc.decay_end or steps
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda s: lr_factor(s, min(tc.warmup, max(steps - 1, 0)), decay_end, tc.decay_to, tc.hold))
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, phase_schedule(tc, steps))
     return params, opt, sched
+
+
+def phase_schedule(tc, steps: int) -> Callable[[int], float]:
+    """The :func:`lr_factor` of each step of a phase of ``steps`` steps under train config ``tc``
+    (warm-up capped below the phase's length; ``decay_end`` 0 = the phase's end)."""
+    warmup, decay_end = min(tc.warmup, max(steps - 1, 0)), tc.decay_end or steps
+    return lambda s: lr_factor(s, warmup, decay_end, tc.decay_to, tc.hold)
 
 
 def train(model: DevaModel, batches: Callable[[int], Batch | list[tuple[int, Batch]]], stage, steps: int,
