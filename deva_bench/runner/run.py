@@ -172,12 +172,16 @@ def plan_run(cfg: RunConfig) -> Plan:
         keys = shard(keys, *cfg.shard)
     check_wrappers(cfg.env_wrappers)
     action_dims = {p.action_dim for p in protocols}
-    policy, decl, args = make_policy(cfg.policy, cfg.policy_args, action_dim=protocols[0].action_dim,
-                                     simulator=protocols[0].simulator)
-    for p in protocols:
-        check_policy_against_suite(policy.spec, p, cfg.policy)
     if len(action_dims) > 1:
         raise UsageError(f"suites of {cfg.suite!r} have different action sizes {sorted(action_dims)}")
+    policy, decl, args = make_policy(cfg.policy, cfg.policy_args, action_dim=protocols[0].action_dim,
+                                     simulator=protocols[0].simulator)
+    try:
+        for p in protocols:
+            check_policy_against_suite(policy.spec, p, cfg.policy)
+    except BaseException:
+        policy.close()   # a remote policy holds sockets, a LeRobot one a server process
+        raise
     return Plan(cfg, protocols, keys, policy, decl, args)
 
 
