@@ -193,6 +193,29 @@ def test_a_failing_training_waits_for_its_background_evaluations(tmp_path):
     assert "bad --seeds" in (tmp_path / "ck" / "eval" / "step-1" / "run.log").read_text()
 
 
+EVAL_KW = dict(overrides=["tokenizer.steps=0"], steps=4, batch=1, eval_every=2, eval_suite="libero_spatial",
+               eval_args=["--seeds=-1"])      # each evaluation: a real `deva-bench run` that exits 2 at once
+
+
+def test_a_resume_goes_on_with_the_runs_evaluations(tmp_path, capsys):
+    """Stopped after step 0 and resumed without the evaluation options, the run still evaluates
+    steps 2 and 4 with its own options; other options on --resume are a one-line error."""
+    d = write_data(tmp_path / "d", episodes=2)
+    out = tmp_path / "ck"
+    train_stage(1, d, out=out, stop_after=1, **EVAL_KW)
+    args = ["train", "deva", "--stage", "1", "--data", str(d), "--out", str(out), "--resume"]
+    for extra in (["--eval-every", "3"], ["--eval", "libero_10"], ["--eval-arg=--seeds=-2"]):
+        capsys.readouterr()
+        assert cli([*args, *extra]) == 2, extra
+        err = capsys.readouterr().err
+        assert extra[0].split("=")[0] in err and "evaluates libero_spatial every 2 steps" in err, err
+        assert len(err.strip().splitlines()) == 1, err
+    assert cli([*args, "--eval-every", "2"]) == 0           # the run's own value, given again
+    evals = json.loads((out / "config.json").read_text())["meta"]["evals"]
+    assert [(e["step"], e["suite"], e["returncode"]) for e in evals] == [(2, "libero_spatial", 2), (4, "libero_spatial", 2)]
+    assert "bad --seeds" in (out / "eval" / "step-4" / "run.log").read_text()
+
+
 @pytest.mark.sim
 def test_eval_every_runs_the_harness_on_a_snapshot(tmp_path):
     """--eval-every: the stage's weights are snapshotted and `deva-bench run` evaluates them (real

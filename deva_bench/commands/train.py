@@ -98,9 +98,12 @@ def main(args) -> int:
     if args.nproc > 1:
         if args.device.startswith("cuda") and torch.cuda.device_count() < args.nproc:
             raise UsageError(f"--nproc {args.nproc} --device cuda: this machine has {torch.cuda.device_count()} GPU(s)")
-        from deva_bench.models.deva.train_eval import check_eval
+        from deva_bench.models.deva.train_eval import check_eval, resumed_eval
 
-        check_eval(args.eval, args.eval_every, args.eval_arg)
+        options = (args.eval, args.eval_every, args.eval_arg)
+        if args.resume and args.out:
+            options = resumed_eval(Path(args.out), *options)
+        check_eval(*options)
         return subprocess.call(torchrun_command(args))
     if args.threads:
         torch.set_num_threads(args.threads)

@@ -34,7 +34,7 @@ from deva_bench.models.deva.checkpoint import save_checkpoint
 from deva_bench.models.deva.heldout import describe_heldout, heldout
 from deva_bench.models.deva.model import DevaModel
 from deva_bench.models.deva.sampler import BatchSampler
-from deva_bench.models.deva.train_eval import check_eval, launch_eval, wait_evals
+from deva_bench.models.deva.train_eval import check_eval, launch_eval, resumed_eval, wait_evals
 from deva_bench.models.deva.train_history import LOG_TERMS, PLOT, plot_history, read_history, write_history
 from deva_bench.models.deva.train_loop import make_optimizer, phase_schedule, train
 from deva_bench.models.deva.train_setup import check_targets, dataset_for, model_for
@@ -71,12 +71,14 @@ def train_stage(stage: int, data: str | Path, *, config: str | None = None, init
         raise UsageError(f"--data-format {data_format!r}: unknown; valid: auto, {', '.join(FORMATS)}")
     if accumulate is not None and accumulate < 1:
         raise UsageError(f"--accumulate {accumulate}: must be >= 1")
+    out = Path(out or f"checkpoints/deva_{config or 'tiny'}_stage{stage}")
+    if resume:      # the run's own evaluation options go on
+        eval_suite, eval_every, eval_args = resumed_eval(out, eval_suite, eval_every, eval_args)
     check_eval(eval_suite, eval_every, eval_args)
     if config and not resume:
         from deva_bench.models.deva.config import get_config
 
         get_config(config)          # an unknown config name before the data is read
-    out = Path(out or f"checkpoints/deva_{config or 'tiny'}_stage{stage}")
     d = D.init_from_env(device)
     try:
         data = _episodes_dir(data, data_format, data_cache, d)
@@ -332,7 +334,9 @@ class _StageRun:
             optim_state = D.full_optimizer_state(model, opt, opt.param_groups[0]["params"], d)
             now = {**self.meta, "evals": self.evals,
                    "progress": {"stage": self.stage, "phase": key, "step": step, "seed": self.seed,
-                                "phases_done": self.progress.get("phases_done", [])}}
+                                "phases_done": self.progress.get("phases_done", []),
+                                "eval": {"suite": self.eval_suite, "every": self.eval_every,
+                                         "args": self.eval_args}}}
             if d.main:
                 write_history(self.out, self.history)
                 save_checkpoint(self.out, model, self.ds.stats(), now, state=weights)   # for inspection

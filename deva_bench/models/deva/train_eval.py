@@ -47,6 +47,35 @@ def check_eval(suite: str | None, every: int | None, args=None) -> None:
                          ) from None
 
 
+def saved_eval(out: Path) -> dict | None:
+    """The evaluation options kept in the resume state of ``out`` (``suite``, ``every``, ``args``);
+    None when there is none to read (no state, or one written before they were kept)."""
+    import json
+
+    try:
+        doc = json.loads((out / "train_state.json").read_text())
+        return (doc["meta"].get("progress") or {}).get("eval")
+    except (OSError, ValueError, KeyError, AttributeError, TypeError):
+        return None
+
+
+def resumed_eval(out: Path, suite: str | None, every: int | None, args=None):
+    """(suite, every, args) of the training resumed from ``out``: the run's own (:func:`saved_eval`);
+    one given again must be the same (a UsageError naming the run's otherwise)."""
+    saved = saved_eval(out)
+    if saved is None:
+        return suite, every, args
+    given = {"suite": suite, "every": every, "args": args}
+    flags = {"suite": "--eval", "every": "--eval-every", "args": "--eval-arg"}
+    for key, value in given.items():
+        if value is not None and value != saved.get(key):
+            run = (f"evaluates {saved['suite']} every {saved['every']} steps with --eval-arg {saved.get('args') or []}"
+                   if saved.get("suite") else "runs no evaluation")
+            raise UsageError(f"{flags[key]} {value if key != 'args' else ' '.join(value)}: the training in {out} "
+                             f"{run}; drop the evaluation options to resume it with its own")
+    return saved.get("suite"), saved.get("every"), saved.get("args")
+
+
 def launch_eval(out: Path, step: int, model: DevaModel, state: dict, stats: dict, meta: dict, suite: str,
                 args=None):
     """Snapshot ``state`` as checkpoint ``out/eval/step-<step>`` and start ``deva-bench run`` on it in
