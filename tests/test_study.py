@@ -284,3 +284,24 @@ def test_an_evaluation_of_other_weights_is_not_reused(tmp_path):
     dest.write_text(json.dumps({"median_s": 0.1, "weights": "0123456789abcdef"}))
     with pytest.raises(UsageError, match="config.json"):
         steps.latency(ctx, ckpt, dest)
+
+
+def test_a_missing_torch_is_found_before_anything_is_written(tmp_path):
+    """A study with variants needs torch: without it, one line, and no study folder is begun (a
+    ``torch`` that fails to import comes first on sys.path of a real ``deva-bench study``)."""
+    import subprocess
+    import sys
+
+    from conftest import cli_env
+
+    fake = tmp_path / "no_torch"
+    fake.mkdir()
+    (fake / "torch.py").write_text("raise ImportError('no torch in this interpreter')\n")
+    out = tmp_path / "out"
+    env = cli_env()
+    env["PYTHONPATH"] = os.pathsep.join([str(fake), env["PYTHONPATH"]])
+    p = subprocess.run([sys.executable, "-m", "deva_bench", "study", str(_write(tmp_path, SMALL)), "--out", str(out)],
+                       capture_output=True, text=True, env=env, stdin=subprocess.DEVNULL, timeout=300)
+    assert p.returncode != 0
+    assert "torch" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert not out.exists()

@@ -64,6 +64,16 @@ def _switches(row) -> str:
     return " ".join(o for o in row.overrides)
 
 
+def needed_torch(study: Study):
+    """torch if the study trains variants (a DevaError naming the install step if it is missing),
+    else None."""
+    if not any(r.kind == "variant" for r in study.rows):
+        return None
+    from deva_bench.policy.deva import _import_torch
+
+    return _import_torch()
+
+
 def run_study(study: Study, out: str | Path, resume: bool = False, lock: str | None = None,
               rows: list[str] | None = None) -> dict:
     """Run every unfinished step (only ``rows``' training and evaluation if given) and write the table."""
@@ -74,11 +84,10 @@ def run_study(study: Study, out: str | Path, resume: bool = False, lock: str | N
             from deva_bench.errors import suggest
 
             raise UsageError(f"--rows: {r!r} is not a row of the study.{suggest(r, names)}")
+    torch = needed_torch(study)      # before anything is written: no half-made study folder without it
     prepare_out(study, out, resume)
-    if any(r.kind == "variant" for r in study.rows):
-        from deva_bench.policy.deva import _import_torch
-
-        _import_torch().set_num_threads(study.threads)
+    if torch is not None:
+        torch.set_num_threads(study.threads)
     ctx = steps.Context(study, out, lock, _log)
     demos = steps.record_demos(ctx)
     for row in study.rows:
