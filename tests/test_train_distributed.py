@@ -216,6 +216,42 @@ def test_a_resume_goes_on_with_the_runs_evaluations(tmp_path, capsys):
     assert "bad --seeds" in (out / "eval" / "step-4" / "run.log").read_text()
 
 
+def test_an_evaluation_lost_by_a_kill_is_moved_aside_when_the_resumed_run_launches_it_again(tmp_path, monkeypatch):
+    """The training is killed at step 3's resume-state commit after step 2's evaluation started
+    (lost from meta.evals; its run folder holds a manifest, as a partial `deva-bench run` leaves
+    it). Resumed from step 1, the run launches step 3's evaluation again: the old folder is moved
+    aside, so `deva-bench run` does not refuse the folder (its own check of --tasks fails instead)."""
+    import deva_bench.models.deva.train_state as ts
+
+    d = write_data(tmp_path / "d", episodes=2)
+    out = tmp_path / "ck"
+    kw = dict(overrides=["tokenizer.steps=0"], steps=6, batch=1, save_every=2, eval_every=3,
+              eval_suite="libero_spatial", eval_args=["--tasks=99"])
+    real, calls = ts.write_json, []
+
+    def write_json(path, doc):
+        if path.name == ts.STATE:
+            calls.append(doc["step"])
+            if len(calls) == 2:
+                (out / "eval" / "step-3" / "run").mkdir(parents=True, exist_ok=True)
+                (out / "eval" / "step-3" / "run" / "manifest.json").write_text('{"partial": true}')
+                raise KeyboardInterrupt("killed")
+        return real(path, doc)
+    monkeypatch.setattr(ts, "write_json", write_json)
+    with pytest.raises(KeyboardInterrupt):
+        train_stage(1, d, out=out, **kw)
+    monkeypatch.setattr(ts, "write_json", real)
+    assert calls == [1, 3] and json.loads((out / "train_state.json").read_text())["meta"]["evals"] == []
+    train_stage(1, d, out=out, resume=True)
+    log = (out / "eval" / "step-3" / "run.log").read_text()
+    assert "already holds a run" not in log and "task index 99 out of range" in log, log
+    assert not (out / "eval" / "step-3" / "run").exists()
+    assert (out / "eval" / "step-3.lost-1" / "run" / "manifest.json").read_text() == '{"partial": true}'
+    evals = json.loads((out / "config.json").read_text())["meta"]["evals"]
+    assert [(e["step"], e["returncode"], e.get("moved_aside")) for e in evals] == \
+        [(3, 2, str(out / "eval" / "step-3.lost-1")), (6, 2, None)]
+
+
 @pytest.mark.sim
 def test_eval_every_runs_the_harness_on_a_snapshot(tmp_path):
     """--eval-every: the stage's weights are snapshotted and `deva-bench run` evaluates them (real

@@ -329,7 +329,9 @@ class _StageRun:
                                     self.eval_args)
             self.evals.append(rec)
             self.procs.append((rec, proc))
-            self.say(f"evaluating step {step + 1} on {self.eval_suite} in the background: {rec['run']}")
+            self.say(f"evaluating step {step + 1} on {self.eval_suite} in the background: {rec['run']}"
+                     + (f" (an earlier one, lost by a kill, moved to {rec['moved_aside']})" if "moved_aside" in rec
+                        else ""))
         if saving:
             optim_state = D.full_optimizer_state(model, opt, opt.param_groups[0]["params"], d)
             now = {**self.meta, "evals": self.evals,
