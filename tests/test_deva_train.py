@@ -539,3 +539,20 @@ def test_resume_with_another_steps_total_keeps_the_schedule_already_run_or_is_re
     train_stage(1, d, out=tmp_path / "ext", resume=True, steps=6)
     assert [(r["step"], r["lr"], r["total"]) for r in _history(longer)] == \
         [(r["step"], r["lr"], r["total"]) for r in _history(tmp_path / "ext")]
+
+
+def test_resume_on_other_episodes_with_the_same_statistics_is_a_one_line_error(tmp_path, capsys):
+    """An episode added to the data (a copy: the action/state ranges, checked before, do not move)
+    changes the split and the samples: --resume on it is a one-line error naming both counts."""
+    import shutil
+
+    from deva_bench.models.deva.train import train_stage
+
+    d = write_dataset(tmp_path / "data", episodes=2)
+    train_stage(1, d, out=tmp_path / "ck", overrides=["tokenizer.steps=1"], steps=4, batch=1, stop_after=2)
+    shutil.copy(d / sorted(p.name for p in d.glob("*.npz"))[0], d / "zz_copy.npz")
+    capsys.readouterr()
+    assert cli(["train", "deva", "--stage", "1", "--data", str(d), "--out", str(tmp_path / "ck"), "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "not the ones this training started on" in err and "it had 2 episodes" in err, err
+    assert len(err.strip().splitlines()) == 1, err

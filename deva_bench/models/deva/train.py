@@ -205,6 +205,16 @@ def _prepare(model: DevaModel, phase, d):
     return shard(model, d)
 
 
+def _data_fingerprint(ds) -> dict:
+    """What a resumed run checks its episodes against (kept in ``meta.progress``): their count, the
+    sample count and a digest of the episode files' names and byte sizes (in order: the samples' order)."""
+    import hashlib
+
+    listing = "".join(f"{Path(f).name}:{Path(f).stat().st_size}\n" for f in ds.files)
+    return {"episodes": len(ds.files), "samples": len(ds.index),
+            "digest": hashlib.sha256(listing.encode()).hexdigest()[:16]}
+
+
 def _phase_key(phase) -> str:
     """The name of a phase in meta, progress and history: ``tokenizer``, ``stage1`` or ``stage2``."""
     return "tokenizer" if phase == "tokenizer" else f"stage{phase}"
@@ -231,8 +241,12 @@ class _StageRun:
         if self.stage == 1 and not cfg.has_video:
             raise UsageError(f"variant {cfg.variant!r} has no video expert: train it with --stage 2 only")
         ds = self.ds = dataset_for(cfg, self.data)
-        if stats is not None and json.loads(json.dumps(ds.stats())) != stats:
-            raise UsageError(f"--resume: the episodes in {self.data} are not the ones this training started on")
+        saved = (self.meta.get("progress") or {}).get("data")
+        if stats is not None and (json.loads(json.dumps(ds.stats())) != stats
+                                  or (saved is not None and saved != _data_fingerprint(ds))):
+            raise UsageError(f"--resume: the episodes in {self.data} are not the ones this training started on"
+                             + (f" (it had {saved['episodes']} episodes, {saved['samples']} samples; these are "
+                                f"{len(ds.files)}, {len(ds.index)})" if saved else ""))
         check_targets(cfg, ds, self.stage)
         self.train_idx, self.val_idx = ds.split(tc.val_fraction, self.seed)
         self.n_val = len({ds.index[i][0] for i in self.val_idx})
@@ -337,6 +351,7 @@ class _StageRun:
             now = {**self.meta, "evals": self.evals,
                    "progress": {"stage": self.stage, "phase": key, "step": step, "seed": self.seed,
                                 "phases_done": self.progress.get("phases_done", []),
+                                "data": _data_fingerprint(self.ds),
                                 "eval": {"suite": self.eval_suite, "every": self.eval_every,
                                          "args": self.eval_args}}}
             if d.main:
