@@ -6,10 +6,11 @@ description: "Tiny DeVA for the shipped checkpoint: 30 demos per task, 600 stage
 suite: metaworld_mt10
 tasks: [drawer-close-v3, button-press-topdown-v3, window-close-v3]
 max_steps: 150
-demos:
+demos:                    # metaworld_ablation's record, read in place (checked: the same policy, seeds, rollouts, tasks, cap)
+  from: metaworld_ablation
   policy: metaworld_expert
   seeds: [1]
-  rollouts: 30            # per task: the same demo set as metaworld_ablation (its demos folder can be copied in)
+  rollouts: 30            # per task
 eval:
   seeds: [0]
   rollouts: 20

@@ -2,6 +2,7 @@
 study (1 Meta-World task, 2 variants + a missing baseline) end to end; --resume redoes nothing."""
 import json
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -305,3 +306,81 @@ def test_a_missing_torch_is_found_before_anything_is_written(tmp_path):
     assert p.returncode != 0
     assert "torch" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert not out.exists()
+
+
+def _forge_demos(folder: Path, study_doc: dict, guidance: bool = True, **config) -> Path:
+    """A finished demo record as ``record`` leaves it (manifest, dataset.json, episodes.jsonl, npz
+    files) with the demo settings of ``study_doc``, changed by ``config``."""
+    from deva_bench.store import write_manifest
+
+    d = study_doc["demos"]
+    cfg = {"command": "record", "suite": study_doc["suite"], "tasks": ",".join(study_doc["tasks"]),
+           "seeds": d["seeds"], "rollouts": d["rollouts"], "max_steps": study_doc["max_steps"],
+           "policy": d["policy"], "policy_args": d.get("policy_args") or {}, **config}
+    folder.mkdir(parents=True)
+    write_manifest(folder, {"status": "complete", "config": cfg})
+    files = [f"e{i}.npz" for i in range(2)]
+    for i, f in enumerate(files):
+        (folder / f).write_bytes(bytes([i]) * 64)
+    (folder / "dataset.json").write_text(json.dumps({"metadata": {"guidance": {"affordance": True} if guidance else None},
+                                                    "episodes": [{"file": f} for f in files]}))
+    (folder / "episodes.jsonl").write_text('{"episode": 0}\n{"episode": 1}\n')
+    return folder
+
+
+def test_demos_from_another_study_are_checked_when_the_study_is_read(tmp_path, monkeypatch, capsys):
+    """``demos: {from: NAME}`` reads results/studies/NAME/demos: a finished record made with this
+    study's demo settings, checked when the study is read (one line, nothing written otherwise);
+    the study then records nothing and its table counts that record's episodes."""
+    from deva_bench.errors import UsageError
+    from deva_bench.study import steps
+    from deva_bench.study.run import build_table
+    from deva_bench.study.spec import parse_study
+
+    monkeypatch.chdir(tmp_path)
+    doc = {**SMALL, "demos": {**SMALL["demos"], "from": "donor"}}
+    with pytest.raises(UsageError, match="demos.from 'donor': results/studies/donor/demos is not a finished demo record"):
+        parse_study(doc)
+    src = _forge_demos(tmp_path / "results" / "studies" / "donor" / "demos", SMALL)
+    study = parse_study(doc)
+    assert steps.demos_dir(study, tmp_path / "out") == Path("results/studies/donor/demos")
+    logged = []
+    assert steps.record_demos(steps.Context(study, tmp_path / "out", log=logged.append)) == Path("results/studies/donor/demos")
+    assert "donor's" in logged[0] and not (tmp_path / "out").exists()     # nothing recorded
+    assert build_table(study, tmp_path / "out")["demos"] == {"run": "results/studies/donor/demos", "episodes": 2}
+    for bad, needle in (({"seeds": [2]}, "made with seeds=[1], the study says [2]"),
+                        ({"rollouts": 3}, "rollouts=2, the study says 3"),
+                        ({"guidance": False}, "recorded with guidance targets")):
+        with pytest.raises(UsageError, match=re.escape(needle)):
+            parse_study({**doc, "demos": {**doc["demos"], **bad}})
+    with pytest.raises(UsageError, match="is this study"):
+        parse_study({**doc, "demos": {**doc["demos"], "from": "small"}})
+    _bad(tmp_path, capsys, {**doc, "demos": {**doc["demos"], "from": "Donor!"}}, "demos.from", "bad name")
+    (src / "manifest.json").unlink()
+    _bad(tmp_path, capsys, doc, "demos.from 'donor'", "not a finished demo record")
+
+
+def test_a_resume_may_switch_to_an_identical_record_of_another_study(tmp_path, monkeypatch, capsys):
+    """A study whose own demos are a byte copy of another study's record may switch to ``demos.from``
+    on --resume (then its copy can go); a copy that differs in any byte is a changed study."""
+    from deva_bench.study.run import prepare_out
+    from deva_bench.study.spec import parse_study
+
+    monkeypatch.chdir(tmp_path)
+    _forge_demos(tmp_path / "results" / "studies" / "donor" / "demos", SMALL)
+    out = tmp_path / "out"
+    own = _forge_demos(out / "demos", SMALL)
+    prepare_out(parse_study(SMALL), out, resume=True)     # adopts its own finished demos
+    switched = parse_study({**SMALL, "demos": {**SMALL["demos"], "from": "donor"}})
+    (own / "e1.npz").write_bytes(b"\x07" * 64)
+    with pytest.raises(Exception, match="differs in demo_from"):
+        prepare_out(switched, out, resume=True)
+    (own / "e1.npz").write_bytes(b"\x01" * 64)
+    prepare_out(switched, out, resume=True)
+    assert json.loads((out / "study.json").read_text())["demo_from"] == "donor"
+    import shutil
+
+    shutil.rmtree(own)                             # the copy is no longer needed
+    prepare_out(switched, out, resume=True)
+    with pytest.raises(Exception, match="differs in demo_from"):
+        prepare_out(parse_study(SMALL), out, resume=True)   # back to its own demos: they are gone

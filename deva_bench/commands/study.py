@@ -22,10 +22,10 @@ def main(args) -> int:
     from pathlib import Path
 
     from deva_bench.study.run import run_study
-    from deva_bench.study.spec import load_study
+    from deva_bench.study.spec import load_study, study_dir
 
     study = load_study(args.study)
-    out = Path(args.out) if args.out else Path("results") / "studies" / study.name
+    out = Path(args.out) if args.out else study_dir(study.name)
     rows = [r.strip() for r in args.rows.split(",") if r.strip()] if args.rows else None
     run_study(study, out, resume=args.resume, lock=args.lock, rows=rows)
     print((out / "table.md").read_text(encoding="utf-8"))

@@ -1,6 +1,7 @@
 """The order of a study's steps, and the table assembled from what they wrote.
 
-Layout of ``OUT``: ``study.json`` (the validated study), ``demos/`` (the record run: npz episodes),
+Layout of ``OUT``: ``study.json`` (the validated study), ``demos/`` (the record run: npz episodes;
+none with ``demos.from``, which reads ``results/studies/<from>/demos``),
 ``work/<row>/`` (checkpoints: not for committing), ``runs/<row>/`` (held-out eval run folders),
 ``curve/<row>/step_<k>/`` (intermediate-checkpoint runs), ``latency/<row>.json``,
 ``weights.json`` (which weights each evaluation run evaluated), ``table.md``, ``table.json``,
@@ -15,7 +16,7 @@ from pathlib import Path
 
 from deva_bench.errors import UsageError
 from deva_bench.study import steps
-from deva_bench.study.spec import Study, get_variant
+from deva_bench.study.spec import Study, get_variant, study_dir
 from deva_bench.study.table import paired, run_summary, write_table
 
 STUDY_FILE = "study.json"
@@ -42,7 +43,8 @@ def prepare_out(study: Study, out: Path, resume: bool) -> None:
             raise UsageError(f"{stored}: unreadable (not a JSON object); use another --out")
         new = study.to_json()
         changed = [k for k in sorted(set(old) | set(new))
-                   if old.get(k) != new.get(k) and k not in PRESENTATION and k != "rows"]
+                   if old.get(k) != new.get(k) and k not in PRESENTATION and k != "rows"
+                   and not (k == "demo_from" and _same_demos(old.get(k), new.get(k), out))]
         old_rows = {r["name"]: r for r in old.get("rows") or []}
         changed += [f"row {r['name']}" for r in new["rows"]           # new rows may be added (e.g. a baseline)
                     if r["name"] in old_rows and {**old_rows[r["name"]], "description": ""} != {**r, "description": ""}]
@@ -55,6 +57,13 @@ def prepare_out(study: Study, out: Path, resume: bool) -> None:
     tmp = stored.with_name(STUDY_FILE + ".tmp")      # a kill never leaves a torn study.json
     tmp.write_text(json.dumps(study.to_json(), indent=1) + "\n", encoding="utf-8")
     os.replace(tmp, stored)
+
+
+def _same_demos(old: str | None, new: str | None, out: Path) -> bool:
+    """A changed ``demos.from`` keeps a study resumable only when the record it names now holds the
+    same bytes as the one its steps used (``out/demos`` when it was None)."""
+    where = [study_dir(v) / "demos" if v else out / "demos" for v in (old, new)]
+    return steps.same_record(*where)
 
 
 def _switches(row) -> str:
@@ -137,7 +146,7 @@ def _guidance(study: Study, out: Path) -> None:
         return
     from deva_bench.study.guidance import guidance_figure
 
-    res = guidance_figure(ckpt, out / "demos", out / "guidance.png")
+    res = guidance_figure(ckpt, steps.demos_dir(study, out), out / "guidance.png")
     dest.write_text(json.dumps(res, indent=1) + "\n", encoding="utf-8")
     _log(f"wrote {out / 'guidance.png'}")
 
@@ -169,7 +178,7 @@ def build_table(study: Study, out: Path) -> dict:
     """The table's data from the run folders under ``out`` (rows not finished are "pending")."""
     ref_run = out / "runs" / study.reference
     ref_ok = _complete(ref_run)
-    demos = out / "demos" / "dataset.json"
+    demos = steps.demos_dir(study, out) / "dataset.json"
     n_demos = len(json.loads(demos.read_text(encoding="utf-8")).get("episodes") or []) if demos.is_file() else None
     rows = []
     for row in study.rows:
@@ -203,5 +212,5 @@ def build_table(study: Study, out: Path) -> dict:
             curve.append({"row": name, "step": study.stage2_steps, "run": final["run"], "successes": final["successes"],
                           "episodes": final["episodes"], "rate": final["rate"], "wilson95": final["wilson95"]})
     return {"guidance": _guidance_record(study, out),
-            "format": "deva-bench/study-v1", "study": study.to_json(), "demos": {"run": str(out / "demos"),
+            "format": "deva-bench/study-v1", "study": study.to_json(), "demos": {"run": str(steps.demos_dir(study, out)),
             "episodes": n_demos}, "rows": rows, "curve": curve, "command": " ".join(sys.argv)}

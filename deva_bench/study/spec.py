@@ -16,7 +16,7 @@ from deva_bench.errors import UsageError, suggest
 NAME = re.compile(r"^[a-z0-9][a-z0-9_]*$")
 TOP = ("name", "description", "suite", "tasks", "max_steps", "demos", "eval", "train", "reference",
        "variants", "baselines", "curve", "latency", "guidance_figure")
-DEMOS = ("policy", "seeds", "rollouts", "policy_args", "guidance")
+DEMOS = ("policy", "seeds", "rollouts", "policy_args", "guidance", "from")
 EVAL = ("seeds", "rollouts", "policy_args")
 TRAIN = ("config", "stage1_steps", "stage2_steps", "batch", "seed", "threads", "save_every")
 VARIANT = ("variant", "set", "description")
@@ -65,6 +65,7 @@ class Study:
     curve_rollouts: int
     latency_n: int
     guidance_figure: str | None = None   # a variant row with a decoder: predicted vs target maps + losses
+    demo_from: str | None = None         # demos.from: read another study's demo record instead of recording
 
     def row(self, name: str) -> Row:
         return next(r for r in self.rows if r.name == name)
@@ -72,6 +73,14 @@ class Study:
     def to_json(self) -> dict:
         """A JSON-able copy (stored as ``study.json``; ``--resume`` checks it is unchanged)."""
         return json.loads(json.dumps(asdict(self)))
+
+
+STUDIES_DIR = Path("results") / "studies"
+
+
+def study_dir(name: str) -> Path:
+    """A study's folder by default (``--out``): ``results/studies/<name>`` under the working folder."""
+    return STUDIES_DIR / name
 
 
 def _keys(doc: Any, allowed: tuple[str, ...], where: str, required: tuple[str, ...] = ()) -> dict:
@@ -205,6 +214,9 @@ def parse_study(doc: Any, source: str = "study") -> Study:
 
     simulator = load_suite(suite).simulator
     demos = _keys(doc["demos"], DEMOS, "demos", required=("policy", "seeds", "rollouts"))
+    demo_from = _name(demos["from"], "demos.from") if demos.get("from") is not None else None
+    if demo_from == name:
+        raise UsageError(f"demos.from: {demo_from!r} is this study; name another study whose demos to reuse")
     ev = _keys(doc["eval"], EVAL, "eval", required=("seeds", "rollouts"))
     tr = _keys(doc["train"], TRAIN, "train", required=("stage1_steps", "stage2_steps"))
     demo_seeds, eval_seeds = _seeds(demos, "seeds", "demos"), _seeds(ev, "seeds", "eval")
@@ -265,7 +277,7 @@ def parse_study(doc: Any, source: str = "study") -> Study:
         cfg = override(get_config(config), list(row.overrides))
         if not (cfg.affordance.enabled or cfg.depth.enabled):
             raise UsageError(f"guidance_figure: variant {figure!r} has neither decoder")
-    return Study(
+    study = Study(
         name=name, description=str(doc.get("description") or ""), suite=suite, tasks=tasks,
         max_steps=max_steps, demo_policy=demo_policy, demo_seeds=demo_seeds,
         demo_rollouts=_int(demos, "rollouts", "demos"), demo_policy_args=demo_args,
@@ -277,7 +289,12 @@ def parse_study(doc: Any, source: str = "study") -> Study:
         reference=reference, rows=tuple(rows), curve_variants=cv, curve_steps=tuple(steps),
         curve_rollouts=_int(curve, "rollouts", "curve", ev["rollouts"]),
         latency_n=_int(_keys(doc.get("latency") or {}, LATENCY, "latency"), "n", "latency", 10),
-        guidance_figure=figure)
+        guidance_figure=figure, demo_from=demo_from)
+    if demo_from:
+        from deva_bench.study.steps import check_demo_source
+
+        check_demo_source(study)
+    return study
 
 
 def get_variant(row: Row) -> str:

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Callable
 
 from deva_bench.errors import UsageError
-from deva_bench.study.spec import Row, Study, get_variant
+from deva_bench.study.spec import Row, Study, get_variant, study_dir
 
 CHECKPOINT_FILES = ("model.safetensors", "config.json")
 TRAIN_TIME = "train_time.json"
@@ -65,8 +65,9 @@ def _policy_arg_flags(args: dict) -> list[str]:
     return [x for k, v in args.items() for x in ("--policy-arg", f"{k}={json.dumps(v)}")]
 
 
-def _run_status(run_dir: Path, want: dict, what: str) -> str | None:
-    """None (no run yet), "complete" or "partial"; UsageError if the run there was made differently."""
+def _run_status(run_dir: Path, want: dict, what: str, hint: str = "use another --out (or delete that folder)") -> str | None:
+    """None (no run yet), "complete" or "partial"; UsageError (ending in ``hint``) if the run there
+    was made differently."""
     from deva_bench.store import read_manifest
 
     if not (run_dir / "manifest.json").is_file():
@@ -75,8 +76,7 @@ def _run_status(run_dir: Path, want: dict, what: str) -> str | None:
     cfg = m.config or {}
     for k, v in want.items():
         if cfg.get(k) != v:
-            raise UsageError(f"{what}: {run_dir} was made with {k}={cfg.get(k)!r}, the study says {v!r}; "
-                             "use another --out (or delete that folder)")
+            raise UsageError(f"{what}: {run_dir} was made with {k}={cfg.get(k)!r}, the study says {v!r}; {hint}")
     return "complete" if m.status == "complete" else "partial"
 
 
@@ -105,11 +105,61 @@ def eval_args(study: Study, ckpt: Path) -> dict:
     return {**study.eval_policy_args, "checkpoint": str(ckpt)}
 
 
+def demos_dir(study: Study, out: Path) -> Path:
+    """The study's demo record: ``results/studies/<demos.from>/demos`` (another study's) or ``out/demos``."""
+    return study_dir(study.demo_from) / "demos" if study.demo_from else out / "demos"
+
+
+def check_demo_source(study: Study) -> Path:
+    """The ``demos.from`` study's demo record: a finished ``record`` run made with this study's demo
+    settings (policy and its arguments, suite, tasks, seeds, rollouts, step cap, guidance targets);
+    UsageError naming what differs."""
+    src = demos_dir(study, Path())
+    what, hint = f"demos.from {study.demo_from!r}", "record this study's own demos (drop demos.from)"
+    status = _run_status(src, _demos_want(study), what, hint) if src.is_dir() else None
+    if status != "complete" or not (src / "dataset.json").is_file():
+        raise UsageError(f"{what}: {src} is not a finished demo record (run that study first, or drop demos.from)")
+    index = json.loads((src / "dataset.json").read_text(encoding="utf-8"))
+    if bool((index.get("metadata") or {}).get("guidance")) != study.guidance:
+        raise UsageError(f"{what}: {src} was recorded {'without' if study.guidance else 'with'} guidance targets, "
+                         f"the study says demos.guidance: {str(study.guidance).lower()}; {hint}")
+    if not index.get("episodes"):
+        raise UsageError(f"{what}: {src} kept no episode")
+    return src
+
+
+def same_record(a: Path, b: Path) -> bool:
+    """True when demo records ``a`` and ``b`` hold the same bytes: dataset.json, episodes.jsonl and
+    every episode file dataset.json lists (a copy of one record, so training on either is the same)."""
+    a, b = Path(a), Path(b)
+    if not ((a / "dataset.json").is_file() and (b / "dataset.json").is_file()):
+        return False
+    if a.resolve() == b.resolve():
+        return True
+    index = json.loads((a / "dataset.json").read_text(encoding="utf-8"))
+    names = ["dataset.json", "episodes.jsonl", *(str(e.get("file")) for e in index.get("episodes") or [])]
+    for name in names:
+        fa, fb = a / name, b / name
+        if fa.is_file() != fb.is_file() or (fa.is_file() and _file_digest(fa) != _file_digest(fb)):
+            return False
+    return True
+
+
+def _file_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def check_existing(study: Study, out: Path) -> None:
     """Every step already in ``out`` (the demos record, evaluation runs, finished checkpoints) was
     made with this study's settings; UsageError naming the first that was not. Called before
-    anything is written, so adopting a folder made otherwise leaves it as it was."""
-    _run_status(out / "demos", _demos_want(study), "demos")
+    anything is written, so adopting a folder made otherwise leaves it as it was. With ``demos.from``
+    the record is the other study's, checked when the study was read."""
+    if not study.demo_from:
+        _run_status(out / "demos", _demos_want(study), "demos")
     for row in study.rows:
         if row.kind == "baseline":
             _run_status(out / "runs" / row.name, _eval_want(study, row.policy, row.policy_args, study.eval_rollouts),
@@ -129,8 +179,13 @@ def check_existing(study: Study, out: Path) -> None:
 
 
 def record_demos(ctx: Context) -> Path:
-    """The demo set ``out/demos`` recorded by the ``record`` command (guidance targets unless off)."""
+    """The demo set ``out/demos`` recorded by the ``record`` command (guidance targets unless off),
+    or the ``demos.from`` study's record (never recorded here)."""
     study, log = ctx.study, ctx.log
+    if study.demo_from:
+        d = check_demo_source(study)
+        log(f"demos: {study.demo_from}'s ({d})")
+        return d
     d = ctx.out / "demos"
     status = _run_status(d, _demos_want(study), "demos")
     if status == "complete" and (d / "dataset.json").is_file():
@@ -268,13 +323,7 @@ def missing_path(args: dict) -> str | None:
 def _weights_digest(folder: Path) -> str | None:
     """sha256 (16 hex) of ``folder/model.safetensors``; None if there is none."""
     f = Path(folder) / "model.safetensors"
-    if not f.is_file():
-        return None
-    h = hashlib.sha256()
-    with open(f, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()[:16]
+    return _file_digest(f)[:16] if f.is_file() else None
 
 
 def _weights_folder(policy_args: dict) -> Path | None:
