@@ -41,6 +41,17 @@ def import_root() -> Path:
     return root
 
 
+def child_process_options() -> dict:
+    """``env`` and ``cwd`` (subprocess keywords) for another interpreter that runs this deva_bench
+    (a ``--sim-python`` worker, the LeRobot server and writer): :func:`import_root` first on
+    PYTHONPATH and as the working folder (``python -m`` puts the working folder on sys.path), the
+    rest of this process's environment as it is."""
+    root = str(import_root())
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
+    return {"env": env, "cwd": root}
+
+
 def shipped_dir(repo_path: str, packaged_name: str) -> Path:
     """A data folder shipped with deva-bench: the wheel's copy if installed, else the repository's."""
     packaged = PACKAGED_DATA_DIR / packaged_name

@@ -13,7 +13,7 @@ import numpy as np
 from deva_bench.envs.subprocess.spaces import build
 from deva_bench.envs.subprocess.wire import WireError, read_message, write_message
 from deva_bench.errors import DevaError, UsageError
-from deva_bench.paths import import_root
+from deva_bench.paths import child_process_options
 from deva_bench.protocol import load_suite
 
 
@@ -41,11 +41,8 @@ class SubprocessEnv(gym.Env):
         if not os.path.exists(self.python):
             raise UsageError(f"simulator interpreter {self.python!r} does not exist (suite {suite}: "
                              "check --sim-python / DEVA_SIM_PYTHON / the suite's python: key)")
-        env = dict(os.environ)
-        root = import_root()
-        env["PYTHONPATH"] = os.pathsep.join([str(root), *filter(None, [env.get("PYTHONPATH")])])
         self._proc = subprocess.Popen([self.python, "-m", "deva_bench.envs.subprocess.worker"], stdin=subprocess.PIPE,
-                                      stdout=subprocess.PIPE, env=env, cwd=str(root), bufsize=0)
+                                      stdout=subprocess.PIPE, bufsize=0, **child_process_options())
         reply = self._request({"cmd": "make", "suite": self.protocol.name, "task": int(task),
                                "kwargs": env_kwargs or {}}, timeout=timeout_s)
         self.observation_space = build(reply["observation_space"])

@@ -3,8 +3,8 @@
 lerobot 0.6.x needs Python >= 3.12 and torch < 2.12, so it lives in its own venv
 (``.venv-lerobot``, built by ``scripts/setup_lerobot.sh``), never in the project's. The process gets
 this deva-bench (and nothing else of this interpreter's) through ``PYTHONPATH`` and its working
-folder, both :func:`deva_bench.paths.import_root`, as a ``--sim-python`` worker does
-(deva_bench/envs/subprocess/client.py): the repository, or for an installed wheel a folder holding
+folder, both :func:`deva_bench.paths.import_root`, from :func:`deva_bench.paths.child_process_options`
+as a ``--sim-python`` worker does: the repository, or for an installed wheel a folder holding
 only the package (never site-packages, whose numpy and torch would shadow the venv's).
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ import os
 from pathlib import Path
 
 from deva_bench.errors import UsageError
-from deva_bench.paths import REPO_DIR, import_root
+from deva_bench.paths import REPO_DIR, child_process_options
 
 PYTHON_ENV = "DEVA_LEROBOT_PYTHON"
 SETUP_SCRIPT = "scripts/setup_lerobot.sh"
@@ -38,14 +38,11 @@ def lerobot_python(python: str | Path | None = None) -> str:
 
 
 def process_options() -> dict:
-    """``env`` and ``cwd`` (subprocess keywords) of a deva-bench process in the LeRobot venv: this
-    deva-bench's import root first on PYTHONPATH and as the working folder (``python -m`` puts the
-    working folder on sys.path), Hugging Face hubs offline (a policy folder or dataset is local;
-    nothing is downloaded)."""
-    root = str(import_root())
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
-    env.setdefault("HF_HUB_OFFLINE", "1")
-    env.setdefault("HF_DATASETS_OFFLINE", "1")
-    env.setdefault("WANDB_MODE", "disabled")
-    return {"env": env, "cwd": root}
+    """``env`` and ``cwd`` (subprocess keywords) of a deva-bench process in the LeRobot venv:
+    :func:`deva_bench.paths.child_process_options` (this deva-bench's import root on PYTHONPATH and
+    as the working folder), Hugging Face hubs offline (a policy folder or dataset is local; nothing
+    is downloaded)."""
+    options = child_process_options()
+    for var, value in (("HF_HUB_OFFLINE", "1"), ("HF_DATASETS_OFFLINE", "1"), ("WANDB_MODE", "disabled")):
+        options["env"].setdefault(var, value)
+    return options
