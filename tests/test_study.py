@@ -343,7 +343,7 @@ def test_demos_from_another_study_are_checked_when_the_study_is_read(tmp_path, m
         parse_study(doc)
     src = _forge_demos(tmp_path / "results" / "studies" / "donor" / "demos", SMALL)
     study = parse_study(doc)
-    assert steps.demos_dir(study, tmp_path / "out") == Path("results/studies/donor/demos")
+    assert steps.demos_dir(study.demo_from, tmp_path / "out") == Path("results/studies/donor/demos")
     logged = []
     assert steps.record_demos(steps.Context(study, tmp_path / "out", log=logged.append)) == Path("results/studies/donor/demos")
     assert "donor's" in logged[0] and not (tmp_path / "out").exists()     # nothing recorded

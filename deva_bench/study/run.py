@@ -16,7 +16,7 @@ from pathlib import Path
 
 from deva_bench.errors import UsageError
 from deva_bench.study import steps
-from deva_bench.study.spec import Study, get_variant, study_dir
+from deva_bench.study.spec import Study, get_variant
 from deva_bench.study.table import paired, run_summary, write_table
 
 STUDY_FILE = "study.json"
@@ -62,8 +62,7 @@ def prepare_out(study: Study, out: Path, resume: bool) -> None:
 def _same_demos(old: str | None, new: str | None, out: Path) -> bool:
     """A changed ``demos.from`` keeps a study resumable only when the record it names now holds the
     same bytes as the one its steps used (``out/demos`` when it was None)."""
-    where = [study_dir(v) / "demos" if v else out / "demos" for v in (old, new)]
-    return steps.same_record(*where)
+    return steps.same_record(steps.demos_dir(old, out), steps.demos_dir(new, out))
 
 
 def _switches(row) -> str:
@@ -146,7 +145,7 @@ def _guidance(study: Study, out: Path) -> None:
         return
     from deva_bench.study.guidance import guidance_figure
 
-    res = guidance_figure(ckpt, steps.demos_dir(study, out), out / "guidance.png")
+    res = guidance_figure(ckpt, steps.demos_dir(study.demo_from, out), out / "guidance.png")
     dest.write_text(json.dumps(res, indent=1) + "\n", encoding="utf-8")
     _log(f"wrote {out / 'guidance.png'}")
 
@@ -178,7 +177,7 @@ def build_table(study: Study, out: Path) -> dict:
     """The table's data from the run folders under ``out`` (rows not finished are "pending")."""
     ref_run = out / "runs" / study.reference
     ref_ok = _complete(ref_run)
-    demos = steps.demos_dir(study, out) / "dataset.json"
+    demos = steps.demos_dir(study.demo_from, out) / "dataset.json"
     n_demos = len(json.loads(demos.read_text(encoding="utf-8")).get("episodes") or []) if demos.is_file() else None
     rows = []
     for row in study.rows:
@@ -212,5 +211,5 @@ def build_table(study: Study, out: Path) -> dict:
             curve.append({"row": name, "step": study.stage2_steps, "run": final["run"], "successes": final["successes"],
                           "episodes": final["episodes"], "rate": final["rate"], "wilson95": final["wilson95"]})
     return {"guidance": _guidance_record(study, out),
-            "format": "deva-bench/study-v1", "study": study.to_json(), "demos": {"run": str(steps.demos_dir(study, out)),
+            "format": "deva-bench/study-v1", "study": study.to_json(), "demos": {"run": str(steps.demos_dir(study.demo_from, out)),
             "episodes": n_demos}, "rows": rows, "curve": curve, "command": " ".join(sys.argv)}

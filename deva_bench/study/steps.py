@@ -105,16 +105,17 @@ def eval_args(study: Study, ckpt: Path) -> dict:
     return {**study.eval_policy_args, "checkpoint": str(ckpt)}
 
 
-def demos_dir(study: Study, out: Path) -> Path:
-    """The study's demo record: ``results/studies/<demos.from>/demos`` (another study's) or ``out/demos``."""
-    return study_dir(study.demo_from) / "demos" if study.demo_from else out / "demos"
+def demos_dir(demo_from: str | None, out: Path) -> Path:
+    """A study's demo record: ``results/studies/<demo_from>/demos`` (another study's, ``demos.from``)
+    or its own ``out/demos``."""
+    return study_dir(demo_from) / "demos" if demo_from else out / "demos"
 
 
 def check_demo_source(study: Study) -> Path:
     """The ``demos.from`` study's demo record: a finished ``record`` run made with this study's demo
     settings (policy and its arguments, suite, tasks, seeds, rollouts, step cap, guidance targets);
     UsageError naming what differs."""
-    src = demos_dir(study, Path())
+    src = demos_dir(study.demo_from, Path())
     what, hint = f"demos.from {study.demo_from!r}", "record this study's own demos (drop demos.from)"
     status = _run_status(src, _demos_want(study), what, hint) if src.is_dir() else None
     if status != "complete" or not (src / "dataset.json").is_file():
