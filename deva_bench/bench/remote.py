@@ -23,8 +23,8 @@ def _observation(size: int, cameras: int, seed: int = 0) -> dict[str, Any]:
 
 def _start_server(policy: str, action_dim: int) -> tuple[subprocess.Popen, int]:
     cmd = [sys.executable, "-m", "deva_bench", "serve", "--policy", policy, "--port", "0",
-           "--action-dim", str(action_dim)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+           "--action-dim", str(action_dim), "--exit-with-parent"]  # stops when this process dies (stdin EOF)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.PIPE, text=True)
     line = proc.stdout.readline()
     if "ws://" not in line:
         proc.kill()
