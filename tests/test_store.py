@@ -30,3 +30,15 @@ def test_torn_last_line_is_dropped_and_repaired(tmp_path):
     lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
     assert len(lines) == 2 and all(json.loads(x) for x in lines)
     assert sorted(r.key.episode for r in read_episodes(tmp_path)) == [0, 2]
+
+
+def test_move_aside_keeps_every_earlier_folder_under_the_first_free_number(tmp_path):
+    from deva_bench.store.aside import move_aside
+
+    assert move_aside(tmp_path / "missing", "stale") is None
+    for n in (1, 2):
+        (tmp_path / "run").mkdir()
+        (tmp_path / "run" / "episodes.jsonl").write_text(f"{n}\n")
+        assert move_aside(tmp_path / "run", "stale") == tmp_path / f"run.stale-{n}"
+    assert not (tmp_path / "run").exists()
+    assert [(tmp_path / f"run.stale-{n}" / "episodes.jsonl").read_text() for n in (1, 2)] == ["1\n", "2\n"]

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Callable
 
 from deva_bench.errors import UsageError
+from deva_bench.store.aside import move_aside
 from deva_bench.study.spec import Row, Study, get_variant, study_dir
 
 CHECKPOINT_FILES = ("model.safetensors", "config.json")
@@ -193,8 +194,7 @@ def record_demos(ctx: Context) -> Path:
         log(f"demos: done ({d})")
         return d
     if status is not None or d.exists():     # an interrupted record cannot resume: keep it aside, record again
-        aside = d.with_name(f"demos.incomplete-{int(time.time())}")
-        d.rename(aside)
+        aside = move_aside(d, "incomplete")
         log(f"demos: an unfinished record moved to {aside}")
     argv = ["record", study.suite, "--policy", study.demo_policy, *_policy_arg_flags(study.demo_policy_args),
             *_selection_flags(study, study.demo_rollouts, study.demo_seeds), "--out", d, "--no-progress", "--no-report"]
@@ -366,8 +366,7 @@ def evaluate(ctx: Context, policy: str, policy_args: dict, run_dir: Path, rollou
     status = _run_status(run_dir, _eval_want(study, policy, policy_args, rollouts), what)
     folder = _weights_folder(policy_args)
     if status is not None and _stale(ctx, run_dir, folder):
-        aside = run_dir.with_name(f"{run_dir.name}.stale-{int(time.time())}")
-        run_dir.rename(aside)
+        aside = move_aside(run_dir, "stale")
         log(f"{what}: {run_dir} evaluated other weights than {folder} holds now (retrained): moved to {aside}")
         status = None
     if folder is not None:

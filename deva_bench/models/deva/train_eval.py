@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from deva_bench.errors import UsageError
+from deva_bench.store.aside import move_aside
 
 if TYPE_CHECKING:
     from deva_bench.models.deva.model import DevaModel
@@ -85,7 +86,7 @@ def launch_eval(out: Path, step: int, model: DevaModel, state: dict, stats: dict
     from deva_bench.models.deva.checkpoint import save_checkpoint
 
     snap = out / "eval" / f"step-{step + 1}"
-    aside = _move_aside(snap)
+    aside = move_aside(snap, "lost")
     save_checkpoint(snap, model, stats, {**meta, "eval_of": str(out), "eval_step": step + 1}, state=state)
     run_out = snap / "run"
     with open(snap / "run.log", "w") as log:
@@ -93,20 +94,6 @@ def launch_eval(out: Path, step: int, model: DevaModel, state: dict, stats: dict
                                 stderr=subprocess.STDOUT, cwd=Path.cwd())
     rec = {"step": step + 1, "checkpoint": str(snap), "run": str(run_out), "suite": suite}
     return ({**rec, "moved_aside": str(aside)} if aside else rec), proc
-
-
-def _move_aside(snap: Path) -> Path | None:
-    """An earlier snapshot folder at ``snap`` (an evaluation launched after the last resume state
-    of a killed training, lost from ``meta.evals``; its run may be partial) renamed to
-    ``<snap>.lost-<k>``, so the new evaluation starts in an empty folder; returns the new name."""
-    if not snap.exists():
-        return None
-    k = 1
-    while snap.with_name(f"{snap.name}.lost-{k}").exists():
-        k += 1
-    aside = snap.with_name(f"{snap.name}.lost-{k}")
-    snap.rename(aside)
-    return aside
 
 
 def wait_evals(procs) -> None:
